@@ -1,0 +1,383 @@
+"""Deployments: a TOML description of a real installation, decoded into typed config.
+
+A deployment is a folder holding ``deployment.toml`` (or that file itself). It
+names the site and room (the key prefix), the Zenoh endpoints, the history
+backend, the KQML server, the carpets and their tag layouts, the tag map for
+read-only UIDs, the mobile objects with their readers, the zones, the floors
+and the tag grids. Decoding uses ``msgspec.toml`` with unknown fields
+forbidden; every error names the file and the path of the bad field, e.g.
+``deployments/x/deployment.toml: $.objects[1].readers[2].offset: …``.
+"""
+
+from __future__ import annotations
+
+import csv
+import math
+import re
+from pathlib import Path
+from typing import Literal
+
+import msgspec
+
+from .configbase import ConfigStruct as _Config
+from .configbase import Point
+from .errors import ConfigError
+from .floor.config import FloorConfig
+from .keys import Keys, check_chunk
+from .location.config import TagGridConfig, TerminalConfig
+from .messages import CarpetCell
+
+# ---------------------------------------------------------------- transport
+
+
+class TlsConfig(_Config):
+    root_ca_certificate: str = ""
+    listen_certificate: str = ""
+    listen_private_key: str = ""
+    connect_certificate: str = ""
+    connect_private_key: str = ""
+    enable_mtls: bool = False
+
+
+class AuthConfig(_Config):
+    user: str = ""
+    password: str = ""
+    dictionary_file: str = ""
+
+
+class ZenohConfig(_Config):
+    """How agents reach each other. Agents are clients of a router by default."""
+
+    mode: Literal["client", "peer", "router"] = "client"
+    connect: tuple[str, ...] = ("tcp/127.0.0.1:7447",)
+    listen: tuple[str, ...] = ()
+    router_listen: tuple[str, ...] = ("tcp/127.0.0.1:7447",)
+    multicast_scouting: bool = False
+    config_file: str = ""
+    tls: TlsConfig | None = None
+    auth: AuthConfig | None = None
+
+
+class HistoryConfig(_Config):
+    db: str = "sqlite:///var/history.sqlite3"
+    batch_rows: int = 2000
+    batch_ms: float = 50.0
+
+
+class KqmlConfig(_Config):
+    enabled: bool = True
+    host: str = "127.0.0.1"
+    port: int = 6200
+    secret: str = ""
+    secret_file: str = ""
+    idle_timeout_s: float = 600.0
+
+
+class ContextConfig(_Config):
+    proximity_cm: float = 150.0
+    proximity_hysteresis_cm: float = 10.0
+    facing_deg: float = 30.0
+    facing_range_cm: float = 800.0
+
+
+class ObjectAgentConfig(_Config):
+    """Defaults for every object agent; an object may override ``estimator``."""
+
+    scan_hz: float = 10.0
+    estimator: Literal["rigid", "paper"] = "rigid"
+    moved_cm: float = 2.0
+    moved_deg: float = 3.0
+    placed_after_s: float = 1.0
+    lifted_after_scans: int = 3
+    ring_size: int = 1024
+    reopen_min_s: float = 0.1
+    reopen_max_s: float = 5.0
+
+
+# ---------------------------------------------------------------- carpets
+
+
+class PadLayout(_Config):
+    """Which cells of a pad carry a tag. Rows/columns are skipped, never renumbered."""
+
+    pattern: Literal["full", "checkerboard"] = "full"
+    parity: int = 0
+    skip_rows: tuple[int, ...] = ()
+    skip_columns: tuple[int, ...] = ()
+
+    def has_tag(self, x: int, y: int) -> bool:
+        if x in self.skip_columns or y in self.skip_rows:
+            return False
+        return self.pattern == "full" or (x + y) % 2 == self.parity
+
+
+class PadOverride(_Config):
+    m: int
+    n: int
+    layout: PadLayout
+
+
+class Carpet(_Config):
+    """A carpet of ``pads_m`` x ``pads_n`` pads, each a grid of ``columns`` x ``rows`` tag cells.
+
+    ``origin`` is where the carpet's (0, 0) lies in the room, ``axis`` the room
+    direction of its m/x axis (the paper's unit vector of its N axis).
+    """
+
+    id: str
+    pad_width: float
+    pad_height: float
+    tag_width: float
+    tag_height: float
+    pads_m: int
+    pads_n: int
+    columns: int
+    rows: int
+    layout: PadLayout = PadLayout()
+    pad_layouts: tuple[PadOverride, ...] = ()
+    origin: Point = (0.0, 0.0)
+    axis: Point = (1.0, 0.0)
+
+    @property
+    def width(self) -> float:
+        return self.pads_m * self.pad_width
+
+    @property
+    def height(self) -> float:
+        return self.pads_n * self.pad_height
+
+    def layout_of(self, m: int, n: int) -> PadLayout:
+        for override in self.pad_layouts:
+            if override.m == m and override.n == n:
+                return override.layout
+        return self.layout
+
+
+class TagEntry(_Config):
+    """A read-only tag's UID and the carpet cell it lies on."""
+
+    uid: str
+    cell: tuple[int, int, int, int]
+    carpet: str = ""
+
+
+# ---------------------------------------------------------------- objects and zones
+
+
+class ReaderConfig(_Config):
+    id: str
+    offset: Point
+    spec: str = "sim://"
+
+
+class MotionConfig(_Config):
+    """A simulated object's scripted path (for ``roomsense up`` and tests).
+
+    ``route`` names a built-in path (``test1``, ``test2``: the carpet paper's
+    experiments) or ``waypoints`` (x, y, heading) visited in a loop.
+    """
+
+    route: Literal["waypoints", "test1", "test2", "static"] = "waypoints"
+    waypoints: tuple[tuple[float, float, float], ...] = ()
+    speed_cm_s: float = 20.0
+    turn_deg_s: float = 45.0
+    dwell_s: float = 2.0
+    radius_cm: float = 7.0
+    miss: float = 0.05
+    neighbour: float = 0.05
+    wrong: float = 0.0
+    seed: int = 0
+
+
+class ObjectConfig(_Config):
+    """A mobile object. Reader offsets are in the object frame (cm, x forward, y left of centre).
+
+    ``front`` says which object axis the heading points along.
+    ``a`` and ``b`` are the paper's A and B dimensions (A along the front axis).
+    """
+
+    id: str
+    a: float
+    b: float
+    readers: tuple[ReaderConfig, ...]
+    kind: str = ""
+    front: Literal["+x", "-x", "+y", "-y"] = "+x"
+    carpet: str = ""
+    estimator: Literal["rigid", "paper", ""] = ""
+    motion: MotionConfig | None = None
+
+
+class Zone(_Config):
+    id: str
+    polygon: tuple[Point, ...]
+    kind: str = ""
+
+
+# ---------------------------------------------------------------- the deployment
+
+
+class Deployment(_Config):
+    site: str
+    room: str
+    description: str = ""
+    zenoh: ZenohConfig = ZenohConfig()
+    history: HistoryConfig = HistoryConfig()
+    kqml: KqmlConfig = KqmlConfig()
+    context: ContextConfig = ContextConfig()
+    agent: ObjectAgentConfig = ObjectAgentConfig()
+    carpets: tuple[Carpet, ...] = ()
+    tags: tuple[TagEntry, ...] = ()
+    tag_map_file: str = ""
+    objects: tuple[ObjectConfig, ...] = ()
+    zones: tuple[Zone, ...] = ()
+    floors: tuple[FloorConfig, ...] = ()
+    tag_grids: tuple[TagGridConfig, ...] = ()
+    terminals: tuple[TerminalConfig, ...] = ()
+    root: str = ""
+    """The folder the deployment was loaded from (set by the loader, never in the file)."""
+
+    @property
+    def keys(self) -> Keys:
+        return Keys.of(self.site, self.room)
+
+    def carpet(self, carpet_id: str = "") -> Carpet:
+        """The carpet with this id (the first one when ``carpet_id`` is empty)."""
+        if not self.carpets:
+            raise ConfigError("the deployment has no carpets", source=self.root)
+        if not carpet_id:
+            return self.carpets[0]
+        for carpet in self.carpets:
+            if carpet.id == carpet_id:
+                return carpet
+        raise ConfigError(f"no carpet {carpet_id!r} (known: {', '.join(c.id for c in self.carpets)})")
+
+    def object(self, object_id: str) -> ObjectConfig:
+        for obj in self.objects:
+            if obj.id == object_id:
+                return obj
+        known = ", ".join(o.id for o in self.objects) or "none"
+        raise ConfigError(f"no object {object_id!r} in the deployment (known: {known})", source=self.root)
+
+    def zone(self, zone_id: str) -> Zone:
+        for zone in self.zones:
+            if zone.id == zone_id:
+                return zone
+        raise ConfigError(f"no zone {zone_id!r} in the deployment", source=self.root)
+
+    def resolve(self, relative: str) -> Path:
+        """A path named in the deployment, relative to its folder."""
+        path = Path(relative)
+        return path if path.is_absolute() or not self.root else Path(self.root) / path
+
+    def tag_map(self) -> dict[str, CarpetCell]:
+        """UID → carpet cell, from ``tags`` and ``tag_map_file`` (CSV: uid,carpet,m,n,x,y)."""
+        mapping = {entry.uid.upper(): CarpetCell(*entry.cell, carpet=entry.carpet) for entry in self.tags}
+        if self.tag_map_file:
+            path = self.resolve(self.tag_map_file)
+            try:
+                with path.open(newline="") as handle:
+                    for line_no, row in enumerate(csv.reader(handle), 1):
+                        if not row or row[0].startswith("#") or row[0] == "uid":
+                            continue
+                        try:
+                            uid, carpet, m, n, x, y = row
+                            mapping[uid.strip().upper()] = CarpetCell(
+                                int(m), int(n), int(x), int(y), carpet=carpet.strip()
+                            )
+                        except ValueError as exc:
+                            raise ConfigError(
+                                f"line {line_no}: expected uid,carpet,m,n,x,y ({exc})", source=str(path)
+                            ) from None
+            except OSError as exc:
+                raise ConfigError(f"cannot read tag map: {exc}", source=str(path)) from None
+        return mapping
+
+
+DEPLOYMENT_FILE = "deployment.toml"
+
+
+def load_deployment(path: str | Path) -> Deployment:
+    """Load and validate a deployment folder (or its ``deployment.toml``)."""
+    path = Path(path)
+    file = path / DEPLOYMENT_FILE if path.is_dir() else path
+    try:
+        raw = file.read_bytes()
+    except OSError as exc:
+        raise ConfigError(f"cannot read deployment: {exc.strerror}", source=str(file)) from None
+    return parse_deployment(raw, source=str(file), root=str(file.parent))
+
+
+def parse_deployment(raw: bytes | str, *, source: str = "<string>", root: str = "") -> Deployment:
+    """Decode and validate deployment TOML; errors carry ``source`` and the field path."""
+    try:
+        deployment = msgspec.toml.decode(raw, type=Deployment)
+    except msgspec.ValidationError as exc:
+        message, _, path = str(exc).rpartition(" - at `")
+        if path:
+            raise ConfigError(message, source=source, path=path.rstrip("`")) from None
+        raise ConfigError(str(exc), source=source) from None
+    except msgspec.DecodeError as exc:
+        raise ConfigError(f"not valid TOML: {exc}", source=source) from None
+    deployment = msgspec.structs.replace(deployment, root=root)
+    _validate(deployment, source)
+    return deployment
+
+
+def _validate(d: Deployment, source: str) -> None:
+    def fail(path: str, message: str) -> None:
+        raise ConfigError(message, source=source, path=path)
+
+    for value, what in ((d.site, "site"), (d.room, "room")):
+        if not re.match(r"^[A-Za-z0-9_.\-]+$", value):
+            fail(f"$.{what}", f"{value!r} is not a valid key chunk (letters, digits, '_', '-', '.')")
+    _unique(fail, "$.carpets", [c.id for c in d.carpets])
+    _unique(fail, "$.objects", [o.id for o in d.objects])
+    _unique(fail, "$.zones", [z.id for z in d.zones])
+    carpet_ids = {c.id for c in d.carpets}
+    for i, c in enumerate(d.carpets):
+        at = f"$.carpets[{i}]"
+        for name in ("pad_width", "pad_height", "tag_width", "tag_height"):
+            if getattr(c, name) <= 0:
+                fail(f"{at}.{name}", f"must be > 0, got {getattr(c, name)}")
+        for name in ("pads_m", "pads_n", "columns", "rows"):
+            if getattr(c, name) < 1:
+                fail(f"{at}.{name}", f"must be >= 1, got {getattr(c, name)}")
+        if c.columns * c.tag_width > c.pad_width + c.tag_width / 2:
+            fail(f"{at}.columns", f"{c.columns} columns of {c.tag_width} cm do not fit a {c.pad_width} cm pad")
+        if c.rows * c.tag_height > c.pad_height + c.tag_height / 2:
+            fail(f"{at}.rows", f"{c.rows} rows of {c.tag_height} cm do not fit a {c.pad_height} cm pad")
+        if math.hypot(*c.axis) < 1e-9:
+            fail(f"{at}.axis", "must be a non-zero direction")
+        for j, override in enumerate(c.pad_layouts):
+            if not (1 <= override.m <= c.pads_m and 1 <= override.n <= c.pads_n):
+                fail(f"{at}.pad_layouts[{j}]", f"pad ({override.m}, {override.n}) is outside the carpet")
+    for i, t in enumerate(d.tags):
+        if t.carpet and t.carpet not in carpet_ids:
+            fail(f"$.tags[{i}].carpet", f"no carpet {t.carpet!r}")
+    for i, o in enumerate(d.objects):
+        at = f"$.objects[{i}]"
+        try:
+            check_chunk(o.id, "object id")
+        except ValueError as exc:
+            fail(f"{at}.id", str(exc))
+        if o.a <= 0 or o.b <= 0:
+            fail(f"{at}.a", f"dimensions must be > 0, got a={o.a}, b={o.b}")
+        if not o.readers:
+            fail(f"{at}.readers", "an object needs at least one reader")
+        _unique(fail, f"{at}.readers", [r.id for r in o.readers])
+        for j, r in enumerate(o.readers):
+            if abs(r.offset[0]) > o.a or abs(r.offset[1]) > o.b:
+                fail(f"{at}.readers[{j}].offset", f"{r.offset} lies outside the {o.a} x {o.b} cm object")
+        if o.carpet and o.carpet not in carpet_ids:
+            fail(f"{at}.carpet", f"no carpet {o.carpet!r} (known: {', '.join(sorted(carpet_ids))})")
+    for i, z in enumerate(d.zones):
+        if len(z.polygon) < 3:
+            fail(f"$.zones[{i}].polygon", f"a zone needs at least 3 corners, got {len(z.polygon)}")
+
+
+def _unique(fail, path: str, ids: list[str]) -> None:  # type: ignore[no-untyped-def]
+    seen: set[str] = set()
+    for i, value in enumerate(ids):
+        if value in seen:
+            fail(f"{path}[{i}].id", f"duplicate id {value!r}")
+        seen.add(value)

@@ -1,0 +1,1 @@
+"""The interactive floor: tiles, master circuits, and the scan-latency model."""

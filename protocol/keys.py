@@ -1,0 +1,128 @@
+"""The key-expression scheme: ``<site>/<room>/…`` then a fixed order.
+
+================================  =========================================
+``<prefix>/objects/<id>/pose``     :class:`~.messages.Pose` samples
+``<prefix>/objects/<id>/events``   :data:`~.messages.ObjectEvent` samples
+``<prefix>/objects/<id>/state``    queryable: latest pose and recent events
+``<prefix>/context/events``        :data:`~.messages.ContextEvent` samples
+``<prefix>/context/**``            queryable: current state
+``<prefix>/history/**``            queryable: time ranges
+``<prefix>/floor/<floor>/…``       floor occupancy and events
+``<prefix>/location/…``            terminals' tag lists and estimates
+``<prefix>/agents/<kind>/<id>``    liveliness tokens
+================================  =========================================
+"""
+
+from __future__ import annotations
+
+import re
+from dataclasses import dataclass
+
+from .errors import KeyExprError
+
+_CHUNK = re.compile(r"^[A-Za-z0-9_.\-]+$")
+AGENT_KINDS = ("object", "context", "history", "floor", "location", "kqml", "terminal")
+
+
+def check_chunk(value: str, what: str) -> str:
+    """Validate one key chunk (no ``/``, ``*``, ``$``, ``?``, ``#`` or spaces)."""
+    if not value or not _CHUNK.match(value):
+        raise KeyExprError(f"{what} {value!r} is not a valid key chunk (letters, digits, '_', '-', '.')")
+    return value
+
+
+@dataclass(frozen=True, slots=True)
+class Keys:
+    """Key builders for one deployment prefix (``<site>/<room>``)."""
+
+    prefix: str
+
+    def __post_init__(self) -> None:
+        parts = self.prefix.split("/")
+        if len(parts) != 2:
+            raise KeyExprError(f"prefix {self.prefix!r} must be '<site>/<room>'")
+        for part, what in zip(parts, ("site", "room"), strict=True):
+            check_chunk(part, what)
+
+    @classmethod
+    def of(cls, site: str, room: str) -> Keys:
+        return cls(f"{site}/{room}")
+
+    # objects
+    def object_pose(self, object_id: str = "*") -> str:
+        return f"{self.prefix}/objects/{_id(object_id, 'object id')}/pose"
+
+    def object_events(self, object_id: str = "*") -> str:
+        return f"{self.prefix}/objects/{_id(object_id, 'object id')}/events"
+
+    def object_state(self, object_id: str = "*") -> str:
+        return f"{self.prefix}/objects/{_id(object_id, 'object id')}/state"
+
+    def objects_all(self) -> str:
+        return f"{self.prefix}/objects/**"
+
+    # context
+    def context_events(self) -> str:
+        return f"{self.prefix}/context/events"
+
+    def context(self, *path: str) -> str:
+        return "/".join((f"{self.prefix}/context", *path))
+
+    def context_queryable(self) -> str:
+        return f"{self.prefix}/context/**"
+
+    # history
+    def history(self, *path: str) -> str:
+        return "/".join((f"{self.prefix}/history", *path))
+
+    def history_queryable(self) -> str:
+        return f"{self.prefix}/history/**"
+
+    # floor
+    def floor(self, floor_id: str, *path: str) -> str:
+        return "/".join((f"{self.prefix}/floor/{_id(floor_id, 'floor id')}", *path))
+
+    def floor_events(self, floor_id: str = "*") -> str:
+        return self.floor(floor_id, "events")
+
+    def floor_occupancy(self, floor_id: str = "*") -> str:
+        return self.floor(floor_id, "occupancy")
+
+    # location
+    def location(self, *path: str) -> str:
+        return "/".join((f"{self.prefix}/location", *path))
+
+    # liveliness
+    def agent(self, kind: str = "*", agent_id: str = "*") -> str:
+        if kind != "*" and kind not in AGENT_KINDS:
+            raise KeyExprError(f"agent kind {kind!r} is not one of {', '.join(AGENT_KINDS)}")
+        return f"{self.prefix}/agents/{kind}/{_id(agent_id, 'agent id')}"
+
+    def agents_all(self) -> str:
+        return f"{self.prefix}/agents/**"
+
+    # parsing
+    def relative(self, key: str) -> list[str]:
+        """The chunks of ``key`` after the prefix; raises if ``key`` is not under it."""
+        head = self.prefix + "/"
+        if not key.startswith(head):
+            raise KeyExprError(f"key {key!r} is not under prefix {self.prefix!r}")
+        return key[len(head) :].split("/")
+
+    def parse_object_key(self, key: str) -> tuple[str, str]:
+        """``<prefix>/objects/<id>/<stream>`` → ``(id, stream)``."""
+        parts = self.relative(key)
+        if len(parts) != 3 or parts[0] != "objects":
+            raise KeyExprError(f"key {key!r} is not '<prefix>/objects/<id>/<stream>'")
+        return parts[1], parts[2]
+
+    def parse_agent_key(self, key: str) -> tuple[str, str]:
+        """``<prefix>/agents/<kind>/<id>`` → ``(kind, id)``."""
+        parts = self.relative(key)
+        if len(parts) != 3 or parts[0] != "agents":
+            raise KeyExprError(f"key {key!r} is not '<prefix>/agents/<kind>/<id>'")
+        return parts[1], parts[2]
+
+
+def _id(value: str, what: str) -> str:
+    return value if value in ("*", "**") else check_chunk(value, what)

@@ -1,0 +1,1 @@
+"""Terminals over UHF tag grids: tag-position repositories and positioning algorithms."""

@@ -1,0 +1,323 @@
+"""Message schemas: every payload that crosses a wire.
+
+All messages are frozen msgspec Structs tagged by a ``type`` field with an
+explicit value (never the class name), so a payload names its own schema and
+the Python class can be renamed without breaking the wire. Each stream carries
+one tagged union (see :data:`ObjectEvent`, :data:`ContextEvent`,
+:data:`FloorEvent`). New fields are only ever added with defaults, so older
+readers keep decoding newer payloads and the other way round.
+
+Times are Unix seconds (float, UTC) taken from the publishing session's Zenoh
+HLC timestamp; ``hlc`` carries that timestamp's full string form
+(``"<ntp64>/<zenoh id>"``), which orders events from one source totally.
+Lengths are centimetres, angles degrees, counter-clockwise from the room's x axis.
+"""
+
+from __future__ import annotations
+
+import msgspec
+
+# ---------------------------------------------------------------- reads
+
+
+class CarpetCell(msgspec.Struct, frozen=True, forbid_unknown_fields=False):
+    """A tag's place on a carpet: pad (m, n) and cell (x, y), all 1-based, as stored in the tag."""
+
+    m: int
+    n: int
+    x: int
+    y: int
+    carpet: str = ""
+
+
+class TagRead(msgspec.Struct, frozen=True, tag="tag-read", tag_field="type"):
+    """One reader's answer in one read cycle: the tag it saw (a carpet cell, a raw UID or both)."""
+
+    reader: str
+    time: float
+    cell: CarpetCell | None = None
+    uid: str | None = None
+    rss: float | None = None
+
+
+class Scan(msgspec.Struct, frozen=True, tag="scan", tag_field="type"):
+    """One read cycle of an object's readers; readers that answered nothing are absent from ``reads``."""
+
+    object: str
+    seq: int
+    time: float
+    reads: tuple[TagRead, ...] = ()
+    failed: tuple[str, ...] = ()
+
+
+# ---------------------------------------------------------------- poses
+
+
+class Pose(msgspec.Struct, frozen=True, tag="pose", tag_field="type"):
+    """An object's position and heading in the room frame, with its uncertainty.
+
+    ``heading`` is ``None`` when it cannot be known (a single reader answered).
+    ``quality`` holds flags such as ``"untagged-cell"``, ``"single-reader"``,
+    ``"rejected:R3"``.
+    """
+
+    object: str
+    seq: int
+    time: float
+    x: float
+    y: float
+    heading: float | None
+    sigma_xy: float
+    sigma_heading: float | None
+    readers: tuple[str, ...]
+    estimator: str
+    hlc: str = ""
+    quality: tuple[str, ...] = ()
+    room: str = ""
+
+
+# ---------------------------------------------------------------- object events
+
+
+class ObjectAppeared(msgspec.Struct, frozen=True, tag="object-appeared", tag_field="type"):
+    """The object's first fix since its agent started (or since it was lifted)."""
+
+    object: str
+    seq: int
+    time: float
+    pose: Pose
+    hlc: str = ""
+
+
+class ObjectMoved(msgspec.Struct, frozen=True, tag="object-moved", tag_field="type"):
+    """The pose changed beyond the agent's movement threshold."""
+
+    object: str
+    seq: int
+    time: float
+    pose: Pose
+    distance: float = 0.0
+    turn: float = 0.0
+    hlc: str = ""
+
+
+class ObjectPlaced(msgspec.Struct, frozen=True, tag="object-placed", tag_field="type"):
+    """The object settled: its pose has been stable for the configured time."""
+
+    object: str
+    seq: int
+    time: float
+    pose: Pose
+    hlc: str = ""
+
+
+class ObjectLifted(msgspec.Struct, frozen=True, tag="object-lifted", tag_field="type"):
+    """No reader reads a tag any more: the object is being carried. ``last`` is its last pose."""
+
+    object: str
+    seq: int
+    time: float
+    last: Pose | None = None
+    hlc: str = ""
+
+
+class ReaderDown(msgspec.Struct, frozen=True, tag="reader-down", tag_field="type"):
+    """A reader failed (port error, timeouts); the agent goes on with the others."""
+
+    object: str
+    seq: int
+    time: float
+    reader: str
+    reason: str = ""
+    hlc: str = ""
+
+
+class ReaderUp(msgspec.Struct, frozen=True, tag="reader-up", tag_field="type"):
+    """A reader that was down answers again."""
+
+    object: str
+    seq: int
+    time: float
+    reader: str
+    hlc: str = ""
+
+
+ObjectEvent = ObjectAppeared | ObjectMoved | ObjectPlaced | ObjectLifted | ReaderDown | ReaderUp
+"""The union carried on ``<prefix>/objects/<id>/events``."""
+
+# ---------------------------------------------------------------- context events
+# Derived by the context-management agent; ``seq`` counts the context agent's own
+# events, ``object`` is the subject.
+
+
+class ZoneEntered(msgspec.Struct, frozen=True, tag="zone-entered", tag_field="type"):
+    object: str
+    seq: int
+    time: float
+    zone: str
+    hlc: str = ""
+
+
+class ZoneLeft(msgspec.Struct, frozen=True, tag="zone-left", tag_field="type"):
+    object: str
+    seq: int
+    time: float
+    zone: str
+    hlc: str = ""
+
+
+class ProximityBegan(msgspec.Struct, frozen=True, tag="proximity-began", tag_field="type"):
+    object: str
+    seq: int
+    time: float
+    other: str
+    distance: float
+    hlc: str = ""
+
+
+class ProximityEnded(msgspec.Struct, frozen=True, tag="proximity-ended", tag_field="type"):
+    object: str
+    seq: int
+    time: float
+    other: str
+    distance: float
+    hlc: str = ""
+
+
+class FacingBegan(msgspec.Struct, frozen=True, tag="facing-began", tag_field="type"):
+    """``object``'s front points at ``target`` (an object or a zone, see ``target_kind``)."""
+
+    object: str
+    seq: int
+    time: float
+    target: str
+    target_kind: str = "object"
+    hlc: str = ""
+
+
+class FacingEnded(msgspec.Struct, frozen=True, tag="facing-ended", tag_field="type"):
+    object: str
+    seq: int
+    time: float
+    target: str
+    target_kind: str = "object"
+    hlc: str = ""
+
+
+class ObjectLost(msgspec.Struct, frozen=True, tag="object-lost", tag_field="type"):
+    """The object's agent is gone (its liveliness token disappeared)."""
+
+    object: str
+    seq: int
+    time: float
+    hlc: str = ""
+
+
+ContextEvent = ZoneEntered | ZoneLeft | ProximityBegan | ProximityEnded | FacingBegan | FacingEnded | ObjectLost
+"""The union carried on ``<prefix>/context/events``."""
+
+# ---------------------------------------------------------------- floor events
+
+
+class PlayerEntered(msgspec.Struct, frozen=True, tag="player-entered", tag_field="type"):
+    """A player's tag was read on a floor tile. ``object`` is the player id."""
+
+    object: str
+    seq: int
+    time: float
+    floor: str
+    tile: int
+    tag: str
+    hlc: str = ""
+
+
+class PlayerLeft(msgspec.Struct, frozen=True, tag="player-left", tag_field="type"):
+    object: str
+    seq: int
+    time: float
+    floor: str
+    tile: int
+    tag: str
+    hlc: str = ""
+
+
+FloorEvent = PlayerEntered | PlayerLeft
+"""The union carried on ``<prefix>/floor/<floor>/events``."""
+
+
+class TileOccupancy(msgspec.Struct, frozen=True):
+    tile: int
+    player: str
+    tag: str
+
+
+class Occupancy(msgspec.Struct, frozen=True, tag="occupancy", tag_field="type"):
+    """The floor's state after one scan cycle (``<prefix>/floor/<floor>/occupancy``)."""
+
+    floor: str
+    seq: int
+    time: float
+    tiles: tuple[TileOccupancy, ...] = ()
+    cycle_ms: float = 0.0
+    errors: int = 0
+    hlc: str = ""
+
+
+# ---------------------------------------------------------------- terminals over tag grids
+
+
+class DetectedTag(msgspec.Struct, frozen=True):
+    tag: str
+    rss: float | None = None
+
+
+class TagList(msgspec.Struct, frozen=True, tag="tag-list", tag_field="type"):
+    """What a terminal's reader detected in one scan (the location server's input)."""
+
+    terminal: str
+    seq: int
+    time: float
+    tags: tuple[DetectedTag, ...] = ()
+    hlc: str = ""
+
+
+class LocationEstimate(msgspec.Struct, frozen=True, tag="location-estimate", tag_field="type"):
+    """The location server's answer to a TagList. ``error_estimate`` is in cm."""
+
+    terminal: str
+    seq: int
+    time: float
+    x: float
+    y: float
+    algorithm: str
+    tags_used: tuple[str, ...] = ()
+    error_estimate: float | None = None
+    hlc: str = ""
+
+
+Event = ObjectEvent | ContextEvent | FloorEvent
+"""Every event type, for consumers (history, watch) that take all streams."""
+
+EVENT_TYPES: tuple[type, ...] = (
+    ObjectAppeared,
+    ObjectMoved,
+    ObjectPlaced,
+    ObjectLifted,
+    ReaderDown,
+    ReaderUp,
+    ZoneEntered,
+    ZoneLeft,
+    ProximityBegan,
+    ProximityEnded,
+    FacingBegan,
+    FacingEnded,
+    ObjectLost,
+    PlayerEntered,
+    PlayerLeft,
+)
+
+SCHEMAS: dict[type, str] = {
+    cls: cls.__struct_config__.tag  # type: ignore[attr-defined]
+    for cls in (TagRead, Scan, Pose, Occupancy, TagList, LocationEstimate, *EVENT_TYPES)
+}
+"""Schema name of every message class: its tag value, used in the Zenoh encoding."""
