@@ -22,7 +22,7 @@ import msgspec
 from .configbase import ConfigStruct as _Config
 from .configbase import Point
 from .errors import ConfigError
-from .floor.config import FloorConfig
+from .floor.config import FloorConfig, validate_floor
 from .keys import Keys, check_chunk
 from .location.config import TagGridConfig, TerminalConfig
 from .messages import CarpetCell
@@ -78,6 +78,9 @@ class ContextConfig(_Config):
     proximity_hysteresis_cm: float = 10.0
     facing_deg: float = 30.0
     facing_range_cm: float = 800.0
+    facing_hysteresis_deg: float = 5.0
+    zone_sigma_k: float = 2.0
+    """Zone membership tests the circle of radius ``zone_sigma_k * sigma_xy`` around the pose."""
 
 
 class ObjectAgentConfig(_Config):
@@ -373,6 +376,9 @@ def _validate(d: Deployment, source: str) -> None:
     for i, z in enumerate(d.zones):
         if len(z.polygon) < 3:
             fail(f"$.zones[{i}].polygon", f"a zone needs at least 3 corners, got {len(z.polygon)}")
+    _unique(fail, "$.floors", [f.id for f in d.floors])
+    for i, f in enumerate(d.floors):
+        validate_floor(f, f"$.floors[{i}]", fail)
 
 
 def _unique(fail, path: str, ids: list[str]) -> None:  # type: ignore[no-untyped-def]

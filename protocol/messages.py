@@ -293,6 +293,8 @@ class LocationEstimate(msgspec.Struct, frozen=True, tag="location-estimate", tag
     tags_used: tuple[str, ...] = ()
     error_estimate: float | None = None
     hlc: str = ""
+    quality: tuple[str, ...] = ()
+    """Flags such as ``"fallback:wa"`` (multilateration fell back) or ``"unknown-tags:2"``."""
 
 
 Event = ObjectEvent | ContextEvent | FloorEvent

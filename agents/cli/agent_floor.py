@@ -1,0 +1,75 @@
+"""``roomsense agent floor``: scan a floor's tiles and publish its occupancy and player events."""
+
+from __future__ import annotations
+
+import argparse
+import threading
+
+from ...protocol.deployment import load_deployment
+from ..errors import UsageError
+from ..floor.agent import FloorAgent, find_floor
+from ..floor.registry import StudentRegistry, db_path
+from ..session import AgentRuntime, overrides_from_args
+from .command import Command, add_deployment_flag, add_zenoh_flags
+
+
+def _configure(parser: argparse.ArgumentParser) -> None:
+    add_deployment_flag(parser)
+    parser.add_argument("--floor", "-f", help="floor id (default: the deployment's first floor)")
+    parser.add_argument(
+        "--master",
+        action="append",
+        default=[],
+        metavar="ID=SPEC",
+        help="use SPEC (serial device, pyserial URL or sim-master://) for master ID instead of the deployment's",
+    )
+    parser.add_argument("--students-db", help="student registry file (default: the floor's students_db)")
+    parser.add_argument("--duration", type=float, metavar="S", help="stop after S seconds")
+    add_zenoh_flags(parser)
+
+
+def parse_master_overrides(values: list[str]) -> dict[str, str]:
+    specs: dict[str, str] = {}
+    for value in values:
+        master_id, sep, spec = value.partition("=")
+        if not sep or not master_id or not spec:
+            raise UsageError(f"--master {value!r} is not ID=SPEC")
+        specs[master_id] = spec
+    return specs
+
+
+def _run(args: argparse.Namespace) -> int:
+    deployment = load_deployment(args.deployment)
+    floor = find_floor(deployment, args.floor)
+    specs = parse_master_overrides(args.master)
+    unknown = set(specs) - {m.id for m in floor.masters}
+    if unknown:
+        raise UsageError(f"--master names no master of floor {floor.id!r}: {', '.join(sorted(unknown))}")
+    path = args.students_db or db_path(floor.students_db)
+    with (
+        StudentRegistry(path) as registry,
+        AgentRuntime(deployment, "floor", floor.id, **overrides_from_args(args)) as runtime,
+        FloorAgent(deployment, floor, runtime.session, registry, specs=specs),
+    ):
+        tiles = ", ".join(f"{m.id}: {len(m.tiles)} tiles" for m in floor.masters)
+        print(f"roomsense floor agent {floor.id} on {runtime.keys.floor(floor.id)} ({tiles}; Ctrl-C stops)", flush=True)
+        timer = threading.Timer(args.duration or 0.0, runtime.stop.set)
+        timer.daemon = True
+        if args.duration is not None:
+            timer.start()
+        try:
+            runtime.wait()
+        finally:
+            timer.cancel()
+    return 0
+
+
+COMMANDS = [
+    Command(
+        path=("agent", "floor"),
+        help="scan an interactive floor and publish occupancy and player events",
+        configure=_configure,
+        run=_run,
+        group_help="run an agent",
+    )
+]

@@ -1,0 +1,76 @@
+"""``roomsense query context|history|object …``: ask the room's queryables and print their JSON.
+
+The selector is ``<prefix>/<area>/<path>`` and every ``NAME=VALUE`` becomes a
+selector parameter, passed through as given (see docs/queries.md for what the
+context and history agents accept, docs/protocol.md for the object state).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+
+import zenoh
+
+from ...protocol.deployment import load_deployment
+from ..errors import UsageError
+from ..session import open_session, overrides_from_args
+from .command import Command, add_deployment_flag, add_zenoh_flags
+
+
+def build_selector(prefix: str, area: str, path: str, params: list[str]) -> str:
+    """``<prefix>/<area>/<path>?a=1;b=2`` from the CLI's words."""
+    for param in params:
+        if "=" not in param and not param.startswith("_"):
+            raise UsageError(f"parameter {param!r} must be NAME=VALUE")
+    key = "/".join(part for part in (prefix, area, path.strip("/")) if part)
+    return f"{key}?{';'.join(params)}" if params else key
+
+
+def _configure(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("area", choices=("context", "history", "object"), help="which queryable to ask")
+    parser.add_argument(
+        "path", nargs="?", default="", help="key path under the area (object: the object's id; default: **)"
+    )
+    parser.add_argument("params", nargs="*", metavar="NAME=VALUE", help="selector parameters, e.g. since=10")
+    add_deployment_flag(parser)
+    parser.add_argument("--timeout", type=float, default=5.0, help="seconds to wait for replies (default 5)")
+    parser.add_argument("--compact", action="store_true", help="one JSON document per line")
+    add_zenoh_flags(parser)
+
+
+def _run(args: argparse.Namespace) -> int:
+    deployment = load_deployment(args.deployment)
+    prefix = deployment.keys.prefix
+    if args.area == "object":
+        if not args.path:
+            raise UsageError("query object needs the object's id")
+        selector = build_selector(prefix, "objects", f"{args.path}/state", args.params)
+    else:
+        selector = build_selector(prefix, args.area, args.path or "**", args.params)
+    indent = None if args.compact else 2
+    replies = errors = 0
+    with open_session(deployment, **overrides_from_args(args)) as session:
+        for reply in session.get(selector, timeout=args.timeout, consolidation=zenoh.ConsolidationMode.NONE):
+            replies += 1
+            if reply.ok is not None:
+                payload = reply.ok.payload.to_bytes()
+                try:
+                    body = json.loads(payload)
+                except ValueError:
+                    body = payload.decode("utf-8", "replace")
+                print(json.dumps({"key": str(reply.ok.key_expr), "value": body}, indent=indent, ensure_ascii=False))
+            else:
+                errors += 1
+                text = reply.err.payload.to_bytes().decode("utf-8", "replace")
+                print(f"roomsense query: error reply: {text}", file=sys.stderr)
+    if replies == 0:
+        print(f"roomsense query: no reply to {selector}", file=sys.stderr)
+        return 1
+    return 1 if errors == replies else 0
+
+
+COMMANDS = [
+    Command(path=("query",), help="ask the context, history or object-state queryables", configure=_configure, run=_run)
+]

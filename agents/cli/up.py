@@ -1,0 +1,174 @@
+"""``roomsense up DEPLOYMENT``: the whole room in one command.
+
+Starts the Zenoh router in this process, then the context agent, the
+history store and one object agent per object (simulated readers following
+the objects' scripted motion), each as a supervised child process, and prints
+the room's context events as they happen. Ctrl-C or SIGTERM stops everything:
+children are terminated (then killed after a grace period) and none outlives
+this process, even if it is killed with SIGKILL (see :mod:`..launcher`).
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import threading
+import time
+from collections.abc import Sequence
+from pathlib import Path
+
+import zenoh
+
+from ...protocol import messages as m
+from ...protocol.deployment import Deployment, load_deployment
+from ..errors import UsageError
+from ..launcher import Launcher
+from ..router import open_router, router_endpoints
+from ..session import SampleWorker, open_session, stop_on_signals
+from .command import Command
+from .watch import LinePrinter
+
+DEFAULT_DEPLOYMENT = "deployments/smart-room"
+
+
+def connectable(endpoint: str) -> str:
+    """The endpoint a local client connects to for a listen endpoint (``0.0.0.0`` → ``127.0.0.1``)."""
+    proto, sep, address = endpoint.partition("/")
+    host, colon, port = address.rpartition(":")
+    if not sep or not colon or not port.isdigit() or port == "0":
+        raise UsageError(f"listen endpoint {endpoint!r} must be '<proto>/<host>:<port>' with a fixed port")
+    if host in ("0.0.0.0", "[::]", ""):
+        host = "127.0.0.1"
+    return f"{proto}/{host}:{port}"
+
+
+def available_options(path: tuple[str, ...]) -> set[str] | None:
+    """The option strings of the CLI command at ``path``, or ``None`` when there is no such command."""
+    from . import build_parser
+
+    parser: argparse.ArgumentParser = build_parser()
+    for word in path:
+        subparsers = [a for a in parser._actions if isinstance(a, argparse._SubParsersAction)]
+        if not subparsers or word not in subparsers[0].choices:
+            return None
+        parser = subparsers[0].choices[word]
+    return set(parser._option_string_actions)
+
+
+def child_commands(
+    deployment: Deployment,
+    deployment_path: str,
+    connect: Sequence[str],
+    *,
+    kqml_port: int | None,
+    db: str | None,
+    verbose: int,
+) -> list[tuple[str, list[str]]]:
+    """``(name, roomsense args)`` of every child agent, in start order (those whose commands exist)."""
+    base = ["--deployment", deployment_path]
+    for endpoint in connect:
+        base += ["--connect", endpoint]
+    loud = ["-v"] * max(verbose, 1)
+    children: list[tuple[str, list[str]]] = []
+    context = available_options(("agent", "context"))
+    if context is not None:
+        extra: list[str] = []
+        if kqml_port is not None and "--kqml" in context:
+            extra = ["--kqml", f"{deployment.kqml.host}:{kqml_port}"]
+        children.append(("context", [*loud, "agent", "context", *base, *extra]))
+    history = available_options(("agent", "history"))
+    if history is not None:
+        extra = ["--db", db] if db and "--db" in history else []
+        children.append(("history", [*loud, "agent", "history", *base, *extra]))
+    for obj in deployment.objects:
+        children.append((f"object-{obj.id}", [*loud, "agent", "object", *base, "--id", obj.id]))
+    return children
+
+
+def _configure(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument(
+        "deployment", nargs="?", default=DEFAULT_DEPLOYMENT, help=f"deployment folder (default {DEFAULT_DEPLOYMENT})"
+    )
+    parser.add_argument("--listen", "-l", action="append", metavar="ENDPOINT", help="the router's listen endpoint")
+    parser.add_argument(
+        "--connect", "-e", action="append", metavar="ENDPOINT", help="use this running router instead of starting one"
+    )
+    parser.add_argument("--kqml-port", type=int, help="the context agent's KQML port (default: the deployment's)")
+    parser.add_argument("--db", help="history database URL (default: the deployment's, sqlite under var/)")
+    parser.add_argument("--duration", type=float, metavar="S", help="stop after S seconds")
+    parser.add_argument("--quiet", "-q", action="store_true", help="do not print events")
+    parser.add_argument("--poses", action="store_true", help="print pose samples too")
+    parser.add_argument("--log-dir", default="var/log", help="where child agents' logs go (default var/log)")
+    parser.add_argument("--grace", type=float, default=5.0, help="seconds children get to stop before SIGKILL")
+
+
+def _say(text: str) -> None:
+    print(f"[up] {text}", flush=True)
+
+
+def _run(args: argparse.Namespace) -> int:
+    deployment = load_deployment(args.deployment)
+    keys = deployment.keys
+    stop = threading.Event()
+    with stop_on_signals(stop):
+        router: zenoh.Session | None = None
+        if args.connect:
+            connect = list(args.connect)
+        else:
+            listen = router_endpoints(deployment, listen=args.listen)
+            connect = [connectable(endpoint) for endpoint in listen]
+            router = open_router(deployment, listen=listen)
+            _say(f"zenoh router on {', '.join(listen)}")
+        session = router if router is not None else open_session(deployment, connect=connect)
+        printer = LinePrinter(show=None if args.poses else (lambda message: not isinstance(message, m.Pose)))
+        launcher = Launcher(log_dir=args.log_dir, grace_s=args.grace)
+        subscribers: list[zenoh.Subscriber] = []
+        try:
+            with SampleWorker(printer, name="up-printer") as worker, SampleWorker(printer.liveliness) as tokens:
+                if not args.quiet:
+                    for key in (keys.context_events(), keys.object_events(), keys.floor_events()):
+                        subscribers.append(session.declare_subscriber(key, worker))
+                    if args.poses:
+                        subscribers.append(session.declare_subscriber(keys.object_pose(), worker))
+                    subscribers.append(session.liveliness().declare_subscriber(keys.agents_all(), tokens))
+                verbose = getattr(args, "verbose", 0)
+                for name, child_args in child_commands(
+                    deployment, args.deployment, connect, kqml_port=args.kqml_port, db=args.db, verbose=verbose
+                ):
+                    child = launcher.start(name, child_args)
+                    _say(f"started {name} (pid {child.pid})")
+                _say(f"logs in {Path(args.log_dir)}/; Ctrl-C stops everything")
+                _supervise(launcher, stop, args.duration)
+                _say("stopping")
+                launcher.stop_all()
+                for subscriber in subscribers:
+                    subscriber.undeclare()
+                subscribers.clear()
+        finally:
+            launcher.stop_all()
+            for subscriber in subscribers:
+                subscriber.undeclare()
+            session.close()
+    if printer.bad:
+        print(f"[up] {printer.bad} payloads could not be decoded (see the log)", file=sys.stderr)
+    _say("stopped")
+    return 0
+
+
+def _supervise(launcher: Launcher, stop: threading.Event, duration: float | None) -> None:
+    ends_at = None if duration is None else time.monotonic() + duration
+    while not stop.wait(0.2):
+        if ends_at is not None and time.monotonic() >= ends_at:
+            return
+        for child, status in launcher.check():
+            _say(f"{child.name} (pid {child.pid}) exited with status {status}; see {child.log_path}")
+
+
+COMMANDS = [
+    Command(
+        path=("up",),
+        help="run the whole room: router, context agent, history store and one agent per object",
+        configure=_configure,
+        run=_run,
+    )
+]

@@ -1,0 +1,13 @@
+"""Exceptions raised by the context-management agent."""
+
+from __future__ import annotations
+
+from ..errors import AgentError
+
+
+class ContextError(AgentError):
+    """Base class of the context agent's errors."""
+
+
+class QueryError(ContextError):
+    """A context query names an unknown key or carries a bad parameter; the message says which."""

@@ -1,0 +1,298 @@
+"""The Zenoh-backed :class:`~roomsense.kqml.provider.ContextProvider`: KQML questions answered from the live state.
+
+Predicates (lengths cm, angles degrees, times Unix seconds)::
+
+    (pose ?obj ?x ?y ?heading)        from the context state; ?heading is nil when unknown
+    (in-zone ?obj ?zone)              zone membership (with the state's hysteresis)
+    (near ?a ?b ?cm)                  unbound ?cm: the proximity relation; a bound number: pairs within it
+    (facing ?obj ?target)             facing relations (targets are objects or zones)
+    (on-tile ?player ?tile)           occupied floor tiles
+    (location ?terminal ?x ?y)        terminals' latest location estimates
+    (lost ?obj)                       objects whose agent's liveliness token went away
+    (trajectory ?obj t1 t2 ?points)   history over Zenoh: ((t x y heading) …) between t1 and t2
+    (where-at ?obj t ?x ?y)           history over Zenoh: where the object was at t
+
+Tell: ``(pose obj x y heading [sigma_cm])`` is published as a :class:`Pose` on
+``objects/<obj>/pose`` with estimator ``kqml`` (and so reaches the context
+state, the history store and every other subscriber like any pose);
+``(lifted obj)`` publishes an ``ObjectLifted`` event. Untell of a pose means
+the object no longer stands there: an ``ObjectLifted`` event with that pose.
+Derived predicates cannot be told. Told objects get a sequence counter that
+starts at the time in milliseconds, like an object agent's.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import math
+import threading
+import time
+from collections.abc import Callable, Collection
+from typing import Any
+
+import msgspec
+import numpy as np
+import zenoh
+
+from ...kqml.errors import FactRejected, ProviderError, UnknownPredicate
+from ...kqml.provider import Unwatch, WatchCallback
+from ...protocol.errors import KeyExprError
+from ...protocol.keys import check_chunk
+from ...protocol.messages import ObjectLifted, Pose
+from ..session import put_message, stamp
+from .agent import ContextAgent
+
+PREDICATES = ("pose", "in-zone", "near", "facing", "on-tile", "location", "lost", "trajectory", "where-at")
+_AFFECTS = {
+    "pose": ("pose",),
+    "lifted": ("pose",),
+    "in-zone": ("in-zone",),
+    "near": ("near",),
+    "facing": ("facing",),
+    "on-tile": ("on-tile",),
+    "location": ("location",),
+    "alive": ("lost",),
+}
+"""State change names → the predicates whose answers they may change (a bound ``near`` also moves with poses)."""
+
+
+def _number(value: Any, what: str) -> float:
+    if isinstance(value, bool) or not isinstance(value, int | float) or not math.isfinite(value):
+        raise FactRejected(f"{what} must be a finite number, got {value!r}")
+    return float(value)
+
+
+def _matches(fact: tuple[Any, ...], args: tuple[Any, ...]) -> bool:
+    return all(bound is None or bound == value for bound, value in zip(args, fact, strict=True))
+
+
+class ZenohContextProvider:
+    """Answers from a :class:`ContextAgent`'s state; history questions go to ``<prefix>/history/**`` over Zenoh."""
+
+    def __init__(self, agent: ContextAgent, *, history_timeout_s: float = 3.0, coalesce_s: float = 0.02) -> None:
+        self.agent = agent
+        self.session: zenoh.Session = agent.session
+        self.keys = agent.keys
+        self.history_timeout_s = history_timeout_s
+        self.coalesce_s = coalesce_s
+        self._seqs: dict[str, int] = {}
+        self._seq_lock = threading.Lock()
+        self._watchers: list[WatchCallback] = []
+        self._pending: set[str] = set()
+        self._pending_lock = threading.Lock()
+        self._timer: threading.Timer | None = None
+        self._unwatch_agent: Callable[[], None] | None = None
+        self.told = 0
+
+    # ---------------------------------------------------------------- asking
+
+    def predicates(self) -> Collection[str]:
+        return PREDICATES
+
+    async def facts(self, predicate: str, args: tuple[Any | None, ...]) -> list[tuple[Any, ...]]:
+        if predicate in ("trajectory", "where-at"):
+            return await self._history(predicate, args)
+        arity = {"pose": 4, "in-zone": 2, "near": 3, "facing": 2, "on-tile": 2, "location": 3, "lost": 1}
+        if predicate not in arity:
+            raise UnknownPredicate(predicate, PREDICATES)
+        if len(args) != arity[predicate]:
+            raise ProviderError(f"({predicate} …) takes {arity[predicate]} arguments, got {len(args)}")
+        with self.agent.lock:
+            facts = self._live(predicate, args)
+        return [fact for fact in facts if _matches(fact, args)] if predicate != "near" else facts
+
+    def _live(self, predicate: str, args: tuple[Any | None, ...]) -> list[tuple[Any, ...]]:
+        state = self.agent.state
+        first = args[0] if isinstance(args[0], str) else None
+        ids = [first] if first is not None and first in state else ([] if first is not None else state.object_ids())
+        if predicate == "pose":
+            facts = []
+            for object_id in ids:
+                pose = state.tracked(object_id).pose
+                if pose is not None and state.tracked(object_id).kind == "object":
+                    facts.append((object_id, pose.x, pose.y, pose.heading))
+            return facts
+        if predicate == "location":
+            facts = []
+            for object_id in ids:
+                tracked = state.tracked(object_id)
+                if tracked.pose is not None and tracked.kind == "terminal":
+                    facts.append((object_id, tracked.pose.x, tracked.pose.y))
+            return facts
+        if predicate == "in-zone":
+            return [(o, zone) for o in ids for zone in sorted(state.tracked(o).zones)]
+        if predicate == "facing":
+            return [(o, target) for o in ids for _, target in sorted(state.tracked(o).facing)]
+        if predicate == "lost":
+            return [(o,) for o in ids if state.tracked(o).token is False]
+        if predicate == "on-tile":
+            return [(player, tile) for (_, tile), (player, _) in sorted(state.tiles.items())]
+        return self._near(args)
+
+    def _near(self, args: tuple[Any | None, ...]) -> list[tuple[Any, ...]]:
+        state = self.agent.state
+        a, b, within = args
+        if within is None:
+            pairs = [(x, y, d) for x, y, d in state.near_pairs()] + [(y, x, d) for x, y, d in state.near_pairs()]
+            return [p for p in pairs if (a is None or p[0] == a) and (b is None or p[1] == b)]
+        limit = _number(within, "the distance of (near a b cm)")
+        posed = [(o, state.tracked(o).pose) for o in state.object_ids() if state.tracked(o).pose is not None]
+        if len(posed) < 2:
+            return []
+        names = [o for o, _ in posed]
+        xy = np.array([(p.x, p.y) for _, p in posed])  # type: ignore[union-attr]
+        dist = np.hypot(xy[:, None, 0] - xy[None, :, 0], xy[:, None, 1] - xy[None, :, 1])
+        facts = []
+        for i, j in zip(*np.nonzero(dist <= limit), strict=True):
+            if i != j and (a is None or names[i] == a) and (b is None or names[j] == b):
+                facts.append((names[i], names[j], within))
+        return facts
+
+    async def _history(self, predicate: str, args: tuple[Any | None, ...]) -> list[tuple[Any, ...]]:
+        if predicate == "trajectory":
+            if len(args) != 4:
+                raise ProviderError(f"(trajectory obj t1 t2 ?points) takes 4 arguments, got {len(args)}")
+            obj, t1, t2, _ = args
+            if not isinstance(obj, str) or t1 is None or t2 is None:
+                raise ProviderError("(trajectory obj t1 t2 ?points) needs obj, t1 and t2 bound")
+            start, end = _number(t1, "t1"), _number(t2, "t2")
+            body = await self._get(f"objects/{self._chunk(obj)}/trajectory", f"from={start!r};to={end!r}")
+            points = tuple((t, x, y, h) for t, x, y, h, _ in body.get("rows", ()))
+            return [(obj, t1, t2, points)]
+        if len(args) != 4:
+            raise ProviderError(f"(where-at obj t ?x ?y) takes 4 arguments, got {len(args)}")
+        obj, t, x, y = args
+        if not isinstance(obj, str) or t is None:
+            raise ProviderError("(where-at obj t ?x ?y) needs obj and t bound")
+        body = await self._get(f"objects/{self._chunk(obj)}/at", f"t={_number(t, 't')!r}")
+        pose = body.get("pose")
+        if not pose:
+            return []
+        fact = (obj, t, pose["x"], pose["y"])
+        return [fact] if _matches(fact, (obj, t, x, y)) else []
+
+    @staticmethod
+    def _chunk(object_id: str) -> str:
+        try:
+            return check_chunk(object_id, "object id")
+        except KeyExprError as exc:
+            raise ProviderError(str(exc)) from None
+
+    async def _get(self, path: str, params: str) -> dict[str, Any]:
+        selector = f"{self.keys.history(path)}?{params}"
+        return await asyncio.to_thread(self._get_blocking, selector)
+
+    def _get_blocking(self, selector: str) -> dict[str, Any]:
+        errors: list[str] = []
+        for reply in self.session.get(selector, timeout=self.history_timeout_s):
+            if reply.ok is not None:
+                return msgspec.json.decode(reply.ok.payload.to_bytes())
+            errors.append(reply.err.payload.to_bytes().decode(errors="replace"))
+        if errors:
+            raise ProviderError(f"history store refused {selector}: {errors[0]}")
+        raise ProviderError(f"no history store answered {selector} within {self.history_timeout_s} s")
+
+    # ---------------------------------------------------------------- telling
+
+    def _next_seq(self, object_id: str) -> int:
+        with self._seq_lock:
+            seq = max(self._seqs.get(object_id, 0) + 1, int(time.time() * 1000))
+            self._seqs[object_id] = seq
+            return seq
+
+    def _pose_of(self, fact: tuple[Any, ...], sender: str) -> Pose:
+        if len(fact) not in (5, 6):
+            raise FactRejected(f"a told pose is (pose obj x y heading [sigma_cm]), got {len(fact) - 1} arguments")
+        _, obj, x, y, heading, *sigma = fact
+        if not isinstance(obj, str):
+            raise FactRejected(f"the object of a told pose must be a symbol, got {obj!r}")
+        self._chunk(obj)
+        heading_value = None if heading in (None, "nil", "NIL") else _number(heading, "heading") % 360.0
+        sigma_xy = _number(sigma[0], "sigma_cm") if sigma else 0.0
+        now, hlc, _ = stamp(self.session)
+        return Pose(
+            object=obj,
+            seq=self._next_seq(obj),
+            time=now,
+            x=_number(x, "x"),
+            y=_number(y, "y"),
+            heading=heading_value,
+            sigma_xy=sigma_xy,
+            sigma_heading=None,
+            readers=(),
+            estimator="kqml",
+            hlc=hlc,
+            quality=(f"told-by:{sender}",) if sender else (),
+        )
+
+    async def tell(self, fact: tuple[Any, ...], *, sender: str) -> None:
+        predicate = fact[0] if fact else None
+        if predicate == "pose":
+            pose = self._pose_of(fact, sender)
+            put_message(self.session, self.keys.object_pose(pose.object), pose)
+        elif predicate == "lifted" and len(fact) == 2 and isinstance(fact[1], str):
+            self._lift(self._chunk(fact[1]))
+        elif predicate in PREDICATES:
+            raise FactRejected(f"({predicate} …) is derived from poses; tell (pose obj x y heading) instead")
+        else:
+            raise UnknownPredicate(str(predicate), ("pose", "lifted"))
+        self.told += 1
+
+    async def untell(self, fact: tuple[Any, ...], *, sender: str) -> None:
+        if not fact or fact[0] != "pose" or len(fact) < 2 or not isinstance(fact[1], str):
+            raise FactRejected("only (pose obj …) can be untold")
+        self._lift(self._chunk(fact[1]))
+
+    def _lift(self, object_id: str) -> None:
+        last: Pose | None = None
+        with self.agent.lock:
+            if object_id in self.agent.state:
+                last = self.agent.state.tracked(object_id).pose
+        now, hlc, timestamp = stamp(self.session)
+        event = ObjectLifted(object=object_id, seq=self._next_seq(object_id), time=now, last=last, hlc=hlc)
+        put_message(self.session, self.keys.object_events(object_id), event, timestamp=timestamp)
+
+    # ---------------------------------------------------------------- watching
+
+    def watch(self, callback: WatchCallback) -> Unwatch:
+        with self._pending_lock:
+            self._watchers.append(callback)
+            if self._unwatch_agent is None:
+                self._unwatch_agent = self.agent.watch(self._changed)
+
+        def unwatch() -> None:
+            with self._pending_lock:
+                if callback in self._watchers:
+                    self._watchers.remove(callback)
+
+        return unwatch
+
+    def _changed(self, names: frozenset[str]) -> None:
+        predicates = {p for name in names for p in _AFFECTS.get(name, ())}
+        if "pose" in predicates:
+            predicates.add("near")
+        if not predicates:
+            return
+        with self._pending_lock:
+            self._pending |= predicates
+            if self._timer is None:
+                self._timer = threading.Timer(self.coalesce_s, self._fire)
+                self._timer.daemon = True
+                self._timer.start()
+
+    def _fire(self) -> None:
+        with self._pending_lock:
+            changed, self._pending = frozenset(self._pending), set()
+            self._timer = None
+            watchers = list(self._watchers)
+        for callback in watchers:
+            callback(changed)
+
+    def close(self) -> None:
+        with self._pending_lock:
+            if self._timer is not None:
+                self._timer.cancel()
+                self._timer = None
+            unwatch, self._unwatch_agent = self._unwatch_agent, None
+        if unwatch is not None:
+            unwatch()

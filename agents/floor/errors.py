@@ -1,0 +1,50 @@
+"""Exceptions of the floor package.
+
+Master-circuit errors are reader errors too (:mod:`roomsense.agents.readers.errors`), so code that
+handles any serial reader's failures handles a master's as well.
+"""
+
+from __future__ import annotations
+
+from ..errors import AgentError
+from ..readers.errors import FrameError, ReaderDisconnected, ReaderError, ReaderTimeout
+
+
+class FloorError(AgentError):
+    """Base class of every error raised by roomsense.agents.floor."""
+
+
+class MasterError(FloorError, ReaderError):
+    """A poll of a master circuit failed; ``master`` and ``tile`` say which one."""
+
+    def __init__(self, message: str, *, master: str, tile: int | None = None) -> None:
+        self.master = master
+        self.tile = tile
+        text = f"tile {tile}: {message}" if tile is not None else message
+        ReaderError.__init__(self, text, reader=master)
+        self.args = (f"master {master}: {text}",)
+
+
+class MasterDisconnected(MasterError, ReaderDisconnected):
+    """The master's serial port cannot be opened or went away."""
+
+
+class MasterTimeout(MasterError, ReaderTimeout):
+    """The master did not answer the W bytes of a poll in time."""
+
+
+class MasterGarbled(MasterError, FrameError):
+    """The master answered bytes that are not a valid frame (see ``roomsense.protocol.floor.frame``)."""
+
+    def __init__(self, message: str, *, master: str, tile: int | None = None, data: bytes = b"") -> None:
+        super().__init__(message, master=master, tile=tile)
+        self.kind = "malformed"
+        self.data = data
+
+
+class RegistryError(FloorError):
+    """The student registry cannot be opened, or an entry is invalid."""
+
+
+class SimulationError(FloorError):
+    """A simulated master could not be set up."""

@@ -1,0 +1,82 @@
+"""Rows of the history store, built from decoded messages.
+
+Streams: ``object`` (an object's or terminal's poses and events, one sequence
+counter per object), ``context`` (the context agent's events), ``floor``
+(floor events, source = the floor id). A row is unique on
+``(stream, source, object, seq)``; poses on ``(object, seq)``. ``ref`` is
+what an event is about besides its object: the zone, the other object, the
+facing target, the floor tile or the reader.
+"""
+
+from __future__ import annotations
+
+from typing import Any, NamedTuple
+
+from ...protocol.messages import (
+    FacingBegan,
+    FacingEnded,
+    PlayerEntered,
+    PlayerLeft,
+    Pose,
+    ProximityBegan,
+    ProximityEnded,
+    ReaderDown,
+    ReaderUp,
+    ZoneEntered,
+    ZoneLeft,
+)
+
+STREAMS = ("object", "context", "floor")
+
+
+class PoseRow(NamedTuple):
+    object: str
+    seq: int
+    t_obs: float
+    t_arr: float
+    x: float
+    y: float
+    heading: float | None
+    sigma_xy: float
+    estimator: str
+    payload: bytes
+
+
+class EventRow(NamedTuple):
+    stream: str
+    source: str
+    object: str
+    seq: int
+    kind: str
+    t_obs: float
+    t_arr: float
+    ref: str | None
+    payload: bytes
+
+
+Row = PoseRow | EventRow
+
+
+def pose_row(pose: Pose, payload: bytes, arrival: float) -> PoseRow:
+    return PoseRow(
+        pose.object, pose.seq, pose.time, arrival, pose.x, pose.y, pose.heading, pose.sigma_xy, pose.estimator, payload
+    )
+
+
+def event_ref(event: Any) -> str | None:
+    if isinstance(event, ZoneEntered | ZoneLeft):
+        return event.zone
+    if isinstance(event, ProximityBegan | ProximityEnded):
+        return event.other
+    if isinstance(event, FacingBegan | FacingEnded):
+        return event.target
+    if isinstance(event, PlayerEntered | PlayerLeft):
+        return str(event.tile)
+    if isinstance(event, ReaderDown | ReaderUp):
+        return event.reader
+    return None
+
+
+def event_row(stream: str, source: str, event: Any, payload: bytes, arrival: float) -> EventRow:
+    kind = event.__struct_config__.tag
+    return EventRow(stream, source, event.object, event.seq, kind, event.time, arrival, event_ref(event), payload)

@@ -1,0 +1,219 @@
+"""Reusable SQLite pieces: a tuned WAL connection, a migration runner and a batching writer thread.
+
+Other stores of the project (the floor's student registry, for one) use these
+three directly::
+
+    conn = open_sqlite("var/registry.sqlite3")
+    migrate(conn, ["CREATE TABLE students (tag TEXT PRIMARY KEY, name TEXT)", "ALTER TABLE …"])
+    writer = BatchWriter(lambda rows: write_rows(conn, rows), batch_rows=500, batch_ms=20)
+    writer.submit(("T1", "Ada"))
+    writer.close()   # flushes what is left
+
+Durability: WAL with ``synchronous=NORMAL`` loses nothing that was committed
+when the *process* dies (``kill -9``); only an operating-system crash or power
+loss can drop the last commits. Pass ``synchronous="FULL"`` to cover those too.
+"""
+
+from __future__ import annotations
+
+import logging
+import sqlite3
+import threading
+import time
+from collections.abc import Callable, Sequence
+from pathlib import Path
+from typing import Generic, TypeVar
+
+from .errors import BackendError
+
+log = logging.getLogger(__name__)
+T = TypeVar("T")
+
+
+def sqlite_path(url: str) -> str:
+    """``sqlite:///var/x.sqlite3`` → ``var/x.sqlite3``; ``sqlite:////abs/x`` → ``/abs/x``; a plain path stays."""
+    if url.startswith("sqlite://"):
+        rest = url[len("sqlite://") :]
+        if not rest.startswith("/"):
+            raise BackendError(f"{url!r}: a SQLite URL is sqlite:///relative/path or sqlite:////absolute/path")
+        return rest[1:] or ":memory:"
+    return url
+
+
+def open_sqlite(path: str | Path, *, synchronous: str = "NORMAL", readonly: bool = False) -> sqlite3.Connection:
+    """A connection in WAL mode with a busy timeout, usable from any one thread at a time."""
+    target = str(path)
+    try:
+        if target != ":memory:" and not readonly:
+            Path(target).parent.mkdir(parents=True, exist_ok=True)
+        if readonly:
+            conn = sqlite3.connect(f"file:{target}?mode=ro", uri=True, check_same_thread=False, timeout=10.0)
+        else:
+            conn = sqlite3.connect(target, check_same_thread=False, timeout=10.0, isolation_level=None)
+            conn.execute("PRAGMA journal_mode=WAL")
+            conn.execute(f"PRAGMA synchronous={synchronous}")
+        conn.execute("PRAGMA busy_timeout=10000")
+        conn.execute("PRAGMA temp_store=MEMORY")
+        conn.execute("PRAGMA cache_size=-65536")
+        conn.execute("PRAGMA mmap_size=268435456")
+        conn.execute("PRAGMA foreign_keys=ON")
+    except (sqlite3.Error, OSError) as exc:
+        raise BackendError(f"cannot open SQLite database {target}: {exc}") from exc
+    return conn
+
+
+def migrate(conn: sqlite3.Connection, migrations: Sequence[str]) -> int:
+    """Apply the migrations not applied yet (tracked in ``PRAGMA user_version``); returns the new version.
+
+    Migration ``i`` (0-based) brings the schema to version ``i + 1``; each runs
+    in its own transaction together with the version bump. Never edit an
+    applied migration: append a new one.
+    """
+    version = conn.execute("PRAGMA user_version").fetchone()[0]
+    if version > len(migrations):
+        raise BackendError(f"database schema version {version} is newer than this program knows ({len(migrations)})")
+    for index in range(version, len(migrations)):
+        try:
+            conn.execute("BEGIN IMMEDIATE")
+            for statement in _statements(migrations[index]):
+                conn.execute(statement)
+            conn.execute(f"PRAGMA user_version={index + 1}")
+            conn.execute("COMMIT")
+        except sqlite3.Error as exc:
+            conn.execute("ROLLBACK")
+            raise BackendError(f"migration {index + 1} failed: {exc}") from exc
+    return len(migrations)
+
+
+def _statements(script: str) -> list[str]:
+    """Split a script into complete statements (a ``;`` inside a string or trigger body does not split)."""
+    statements: list[str] = []
+    current = ""
+    for char in script:
+        current += char
+        if char == ";" and sqlite3.complete_statement(current):
+            statements.append(current.strip())
+            current = ""
+    if current.strip():
+        statements.append(current.strip())
+    return statements
+
+
+class BatchWriter(Generic[T]):
+    """Collects items on a thread of its own and hands them to ``sink`` in batches.
+
+    A batch is flushed when it holds ``batch_rows`` items or when its oldest
+    item has waited ``batch_ms``; ``sink`` commits it (one transaction per
+    batch). A failing sink is logged and counted, its batch is kept and
+    retried on the next flush, so nothing accepted is dropped silently.
+    """
+
+    def __init__(
+        self, sink: Callable[[list[T]], object], *, batch_rows: int = 2000, batch_ms: float = 50.0, name: str = "batch"
+    ) -> None:
+        if batch_rows < 1 or batch_ms <= 0:
+            raise ValueError(f"batch_rows must be >= 1 and batch_ms > 0, got {batch_rows} and {batch_ms}")
+        self._sink = sink
+        self.batch_rows = batch_rows
+        self.batch_s = batch_ms / 1000.0
+        self._pending: list[T] = []
+        self._first_at = 0.0
+        self._cond = threading.Condition()
+        self._closed = False
+        self.submitted = 0
+        self.written = 0
+        self.batches = 0
+        self.failures = 0
+        self.name = name
+        self._thread = threading.Thread(target=self._run, name=name, daemon=True)
+        self._thread.start()
+
+    def submit(self, item: T) -> None:
+        with self._cond:
+            first = not self._pending
+            if first:
+                self._first_at = time.monotonic()
+            self._pending.append(item)
+            self.submitted += 1
+            if first or len(self._pending) >= self.batch_rows:
+                self._cond.notify()
+
+    def submit_many(self, items: Sequence[T]) -> None:
+        if not items:
+            return
+        with self._cond:
+            first = not self._pending
+            if first:
+                self._first_at = time.monotonic()
+            self._pending.extend(items)
+            self.submitted += len(items)
+            if first or len(self._pending) >= self.batch_rows:
+                self._cond.notify()
+
+    @property
+    def pending(self) -> int:
+        return len(self._pending)
+
+    def _take(self) -> list[T] | None:
+        with self._cond:
+            while True:
+                if self._pending:
+                    wait = self._first_at + self.batch_s - time.monotonic()
+                    if len(self._pending) >= self.batch_rows or wait <= 0 or self._closed:
+                        batch, self._pending = self._pending, []
+                        return batch
+                    self._cond.wait(wait)
+                elif self._closed:
+                    return None
+                else:
+                    self._cond.wait()
+
+    def _run(self) -> None:
+        retry: list[T] = []
+        failed_in_a_row = 0
+        while True:
+            if retry:
+                with self._cond:
+                    extra, self._pending = self._pending, []
+                batch = retry + extra
+            else:
+                taken = self._take()
+                if taken is None:
+                    return
+                batch = taken
+            try:
+                self._sink(batch)
+            except Exception:
+                self.failures += 1
+                failed_in_a_row += 1
+                retry = batch
+                if self._closed and failed_in_a_row >= 3:
+                    log.error("%s: giving up on %d rows after %d failures at close", self.name, len(batch), 3)
+                    return
+                log.exception("%s: writing %d rows failed; kept for the next try", self.name, len(batch))
+                time.sleep(min(1.0, 0.01 * 2**failed_in_a_row))
+                continue
+            retry = []
+            failed_in_a_row = 0
+            self.written += len(batch)
+            self.batches += 1
+
+    def flush(self, timeout: float = 10.0) -> bool:
+        """Wait until every item submitted so far has been handed to the sink; False on timeout."""
+        deadline = time.monotonic() + timeout
+        with self._cond:
+            target = self.submitted
+            self._first_at = 0.0
+            self._cond.notify()
+        while time.monotonic() < deadline:
+            if self.written >= target:
+                return True
+            time.sleep(0.002)
+        return self.written >= target
+
+    def close(self, timeout: float = 10.0) -> None:
+        """Flush what is pending and stop the thread."""
+        with self._cond:
+            self._closed = True
+            self._cond.notify()
+        self._thread.join(timeout)

@@ -1,0 +1,13 @@
+"""Exceptions raised by :mod:`roomsense.agents.location`."""
+
+from __future__ import annotations
+
+from ..errors import AgentError
+
+
+class LocationAgentError(AgentError):
+    """A location server or terminal agent cannot run as configured; the message says what is wrong."""
+
+
+class EstimateQueryError(LocationAgentError):
+    """A query to the location server got no estimate back (an error reply or no reply at all)."""

@@ -1,0 +1,195 @@
+"""Scripted motion of a simulated object, and the object itself as its readers see the carpet.
+
+Routes (``MotionConfig.route``):
+
+* ``test1``: the carpet paper's first test, the ten true positions of its Table III
+  with the true headings of its Table IV, visited in order;
+* ``test2``: the second test, 16 headings in 22.5° steps at (166.1, 81) (Table V);
+* ``waypoints``: the configured (x, y, heading) stops;
+* ``static``: the first waypoint (or the carpet's centre), forever.
+
+The object dwells ``dwell_s`` at each stop, then moves to the next at ``speed_cm_s``
+while turning the short way at ``turn_deg_s`` (both end together), and loops.
+"""
+
+from __future__ import annotations
+
+import bisect
+import math
+import threading
+import time
+from collections.abc import Callable, Sequence
+
+import numpy as np
+
+from ...protocol.deployment import Carpet, Deployment, MotionConfig, ObjectConfig
+from ...protocol.estimators.layout import layout_of
+from ...protocol.geometry import CarpetFrame
+from ...protocol.messages import TagRead
+from . import SimError
+from .carpet import CarpetPhysics, ReadPhysics
+
+Stop = tuple[float, float, float]
+
+TEST1: tuple[Stop, ...] = (
+    (41.9, 35.6, 89.90),
+    (72.6, 41.9, 91.46),
+    (183.7, 29.0, 90.63),
+    (261.5, 27.4, 90.00),
+    (255.6, 92.8, 90.21),
+    (244.3, 160.7, 89.84),
+    (203.5, 141.4, 90.76),
+    (145.9, 147.8, 88.29),
+    (46.8, 159.7, 90.62),
+    (43.6, 108.6, 88.13),
+)
+"""The paper's Table III true positions (cm) with Table IV true orientations (degrees)."""
+
+TEST2: tuple[Stop, ...] = tuple((166.1, 81.0, 22.5 * i) for i in range(16))
+"""The paper's Table V: the stand turned in 22.5° steps about (166.1, 81)."""
+
+
+def turn_between(start: float, end: float) -> float:
+    """The signed short turn (degrees, in [-180, 180)) from heading ``start`` to ``end``."""
+    return (end - start + 180.0) % 360.0 - 180.0
+
+
+class Motion:
+    """``pose_at(t)`` for a route: (x, y, heading) at ``t`` seconds after the start."""
+
+    def __init__(self, config: MotionConfig, *, home: Stop = (0.0, 0.0, 0.0)) -> None:
+        self.config = config
+        self.stops = self._stops(config, home)
+        if config.dwell_s < 0:
+            raise SimError(f"dwell_s must be >= 0, got {config.dwell_s}")
+        if len(self.stops) > 1 and (config.speed_cm_s <= 0 or config.turn_deg_s <= 0):
+            raise SimError(f"speed_cm_s and turn_deg_s must be > 0, got {config.speed_cm_s} and {config.turn_deg_s}")
+        # Per stop: arrival time, dwell end, and the move to the next stop.
+        self._starts: list[float] = []
+        self._moves: list[float] = []
+        t = 0.0
+        for i, (x, y, heading) in enumerate(self.stops):
+            nx, ny, nh = self.stops[(i + 1) % len(self.stops)]
+            if len(self.stops) == 1:
+                move = 0.0
+            else:
+                move = max(
+                    math.hypot(nx - x, ny - y) / config.speed_cm_s, abs(turn_between(heading, nh)) / config.turn_deg_s
+                )
+            self._starts.append(t)
+            self._moves.append(move)
+            t += config.dwell_s + move
+        self.period = t
+
+    @staticmethod
+    def _stops(config: MotionConfig, home: Stop) -> tuple[Stop, ...]:
+        if config.route == "test1":
+            return TEST1
+        if config.route == "test2":
+            return TEST2
+        if config.route == "static":
+            return (tuple(config.waypoints[0]) if config.waypoints else home,)  # type: ignore[return-value]
+        if not config.waypoints:
+            raise SimError("route 'waypoints' needs at least one waypoint (x, y, heading)")
+        return tuple((float(x), float(y), float(h) % 360.0) for x, y, h in config.waypoints)
+
+    @property
+    def arrivals(self) -> tuple[float, ...]:
+        """When the object reaches each stop on its first lap (seconds after the start)."""
+        return tuple(self._starts)
+
+    def pose_at(self, t: float) -> Stop:
+        """Where the object is ``t`` seconds after the start (the route loops)."""
+        if self.period <= 0:
+            x, y, h = self.stops[0]
+            return x, y, h % 360.0
+        t %= self.period
+        i = bisect.bisect_right(self._starts, t) - 1
+        x, y, heading = self.stops[i]
+        into = t - self._starts[i] - self.config.dwell_s
+        if into <= 0 or self._moves[i] <= 0:
+            return x, y, heading % 360.0
+        nx, ny, nh = self.stops[(i + 1) % len(self.stops)]
+        f = min(1.0, into / self._moves[i])
+        return x + (nx - x) * f, y + (ny - y) * f, (heading + turn_between(heading, nh) * f) % 360.0
+
+
+class SimulatedObject:
+    """An object following its scripted motion on a carpet; ``read(reader)`` reads one of its readers now.
+
+    Reads go through :class:`~.carpet.CarpetPhysics` with the radius and
+    probabilities of the object's ``motion`` config (a static object at the carpet's
+    centre when it has none), seeded by its ``seed``. Thread-safe: each reader's
+    driver may call :meth:`read` from its own thread.
+    """
+
+    def __init__(
+        self,
+        deployment: Deployment,
+        object_config: ObjectConfig,
+        *,
+        clock: Callable[[], float] = time.monotonic,
+        wall: Callable[[], float] = time.time,
+    ) -> None:
+        self.object = object_config
+        self.carpet: Carpet = deployment.carpet(object_config.carpet)
+        config = object_config.motion or MotionConfig(route="static")
+        frame = CarpetFrame.of(self.carpet)
+        centre = frame.to_room(self.carpet.width / 2, self.carpet.height / 2)
+        self.motion = Motion(config, home=(*centre, frame.rotation_deg))
+        self.physics = CarpetPhysics(self.carpet, ReadPhysics.of(config))
+        layout = layout_of(object_config)
+        self._offsets = dict(zip(layout.reader_ids, layout.offsets, strict=True))
+        self._front = math.radians(layout.front_deg)
+        self._clock = clock
+        self._wall = wall
+        self._start = clock()
+        self._rng = np.random.default_rng(config.seed)
+        self._lock = threading.Lock()
+        uids: dict[tuple[int, int, int, int], str] = {}
+        for uid, cell in deployment.tag_map().items():
+            if not cell.carpet or cell.carpet == self.carpet.id:
+                uids[(cell.m, cell.n, cell.x, cell.y)] = uid
+        self._uids = uids
+        table = self.physics.tags
+        self._cells = [table.cell(i, carpet=self.carpet.id) for i in range(len(table))]
+
+    def pose(self) -> Stop:
+        """The scripted pose now: room (x, y) cm and heading in degrees."""
+        return self.motion.pose_at(self._clock() - self._start)
+
+    def reader_position(self, reader_id: str, pose: Stop) -> tuple[float, float]:
+        offset = self._offsets.get(reader_id)
+        if offset is None:
+            raise SimError(f"object {self.object.id!r} has no reader {reader_id!r} (has: {', '.join(self._offsets)})")
+        theta = math.radians(pose[2]) - self._front
+        c, s = math.cos(theta), math.sin(theta)
+        return pose[0] + c * offset[0] - s * offset[1], pose[1] + s * offset[0] + c * offset[1]
+
+    def read(self, reader_id: str) -> TagRead | None:
+        """What reader ``reader_id`` reads now, or ``None`` when it reads nothing."""
+        x, y = self.reader_position(reader_id, self.pose())
+        with self._lock:
+            tag = self.physics.read_one(x, y, self._rng)
+        if tag < 0:
+            return None
+        cell = self._cells[tag]
+        return TagRead(
+            reader=reader_id, time=self._wall(), cell=cell, uid=self._uids.get((cell.m, cell.n, cell.x, cell.y))
+        )
+
+    def scan(self, readers: Sequence[str] | None = None) -> list[TagRead]:
+        """All (or the given) readers read at one instant; readers that read nothing are absent."""
+        pose = self.pose()
+        ids = list(self._offsets) if readers is None else list(readers)
+        points = [self.reader_position(r, pose) for r in ids]
+        now = self._wall()
+        reads = []
+        with self._lock:
+            tags = [self.physics.read_one(x, y, self._rng) for x, y in points]
+        for reader_id, tag in zip(ids, tags, strict=True):
+            if tag >= 0:
+                cell = self._cells[tag]
+                uid = self._uids.get((cell.m, cell.n, cell.x, cell.y))
+                reads.append(TagRead(reader=reader_id, time=now, cell=cell, uid=uid))
+        return reads

@@ -1,0 +1,224 @@
+"""Context agent throughput: pose updates per second through the real Zenoh subscriber path, and rebuild time.
+
+Run by hand: ``.venv/bin/python bench/context.py [--objects 200] [--poses 300000]``.
+
+* ``ingest``: a publisher in another process (spawned) puts pre-encoded Pose
+  samples of N objects walking in a 40 m x 40 m hall with 20 zones; the
+  context agent in this process receives them on its subscriber, decodes and
+  updates its state (zones with hysteresis, proximity grid, facing every 50 ms).
+  The figure is poses handled per second, first to last sample.
+* ``state only``: the same poses decoded and applied in a loop, no Zenoh, for the ratio.
+* ``rebuild``: objects' agents (real ObjectAgent, state queryables and tokens)
+  are up; a new context agent is created and rebuilds its state; median of runs.
+
+Figures are medians of ``--runs`` runs; the machine is shared, so compare the ratios.
+"""
+
+from __future__ import annotations
+
+import argparse
+import multiprocessing as mp
+import random
+import statistics
+import sys
+import time
+from pathlib import Path
+
+import msgspec
+import zenoh
+
+from roomsense.agents.context.agent import ContextAgent
+from roomsense.agents.context.state import ContextState
+from roomsense.agents.object.agent import ObjectAgent
+from roomsense.agents.session import open_session, stamp
+from roomsense.protocol import codec
+from roomsense.protocol.deployment import ObjectConfig, ReaderConfig, parse_deployment
+from roomsense.protocol.messages import Pose, Scan, TagRead
+
+HALL_CM = 4000.0
+
+
+def deployment_text(endpoint: str) -> str:
+    zones = []
+    for i in range(5):
+        for j in range(4):
+            x0, y0 = 200.0 + i * 750.0, 200.0 + j * 950.0
+            zones.append(
+                f'[[zones]]\nid = "z{i}{j}"\npolygon = [[{x0}, {y0}], [{x0 + 600}, {y0}], '
+                f"[{x0 + 600}, {y0 + 700}], [{x0}, {y0 + 700}]]\n"
+            )
+    return (
+        f'site = "bench"\nroom = "hall"\n[zenoh]\nconnect = ["{endpoint}"]\n[kqml]\nenabled = false\n'
+        "[context]\nproximity_cm = 150.0\nfacing_range_cm = 800.0\n" + "\n".join(zones)
+    )
+
+
+def make_poses(objects: int, count: int, seed: int = 1, hall_cm: float = HALL_CM) -> list[Pose]:
+    rng = random.Random(seed)
+    where = [[rng.uniform(0, hall_cm), rng.uniform(0, hall_cm), rng.uniform(0, 360)] for _ in range(objects)]
+    poses = []
+    base = int(time.time() * 1000)
+    for n in range(count):
+        i = n % objects
+        p = where[i]
+        p[0] = min(hall_cm, max(0.0, p[0] + rng.uniform(-8, 8)))
+        p[1] = min(hall_cm, max(0.0, p[1] + rng.uniform(-8, 8)))
+        p[2] = (p[2] + rng.uniform(-5, 5)) % 360
+        poses.append(
+            Pose(
+                object=f"o{i}",
+                seq=base + n,
+                time=time.time(),
+                x=p[0],
+                y=p[1],
+                heading=p[2],
+                sigma_xy=3.0,
+                sigma_heading=2.0,
+                readers=("R1", "R2", "R3", "R4"),
+                estimator="rigid",
+                hlc="7d2a/0a1b2c3d",
+            )
+        )
+    return poses
+
+
+def publisher(endpoint: str, objects: int, count: int, ready: mp.Event, go: mp.Event) -> None:  # type: ignore[type-arg]
+    deployment = parse_deployment(deployment_text(endpoint))
+    poses = make_poses(objects, count)
+    payloads = [(f"bench/hall/objects/{p.object}/pose", codec.encode(p)) for p in poses]
+    encoding = codec.encoding_for(poses[0])
+    with open_session(deployment) as session:
+        pubs = {
+            key: session.declare_publisher(key, encoding=encoding, congestion_control=zenoh.CongestionControl.BLOCK)
+            for key in {k for k, _ in payloads}
+        }
+        ready.set()
+        go.wait()
+        for key, payload in payloads:
+            pubs[key].put(payload)
+        time.sleep(1.0)
+        for pub in pubs.values():
+            pub.undeclare()
+
+
+def bench_ingest(endpoint: str, objects: int, count: int) -> tuple[float, int, int]:
+    deployment = parse_deployment(deployment_text(endpoint))
+    ctx = mp.get_context("spawn")
+    ready, go = ctx.Event(), ctx.Event()
+    proc = ctx.Process(target=publisher, args=(endpoint, objects, count, ready, go))
+    proc.start()
+    with open_session(deployment) as session, ContextAgent(deployment, session) as agent:
+        ready.wait(60)
+        time.sleep(0.5)
+        go.set()
+        first = last = None
+        seen = 0
+        idle_since = time.monotonic()
+        while time.monotonic() - idle_since < 2.0:
+            handled = agent.ingest.handled
+            now = time.monotonic()
+            if handled != seen:
+                if first is None:
+                    first = now
+                seen, last, idle_since = handled, now, now
+            time.sleep(0.002)
+        events = agent.published
+        dropped = agent.ingest.dropped
+    proc.join(30)
+    assert first is not None and last is not None
+    if dropped:
+        print(f"  ({dropped} samples dropped by the ingest queue)")
+    return seen / max(last - first, 1e-9), seen, events
+
+
+def bench_state_only(objects: int, count: int, endpoint: str, hall_cm: float = HALL_CM) -> float:
+    deployment = parse_deployment(deployment_text(endpoint))
+    payloads = [codec.encode(p) for p in make_poses(objects, count, hall_cm=hall_cm)]
+    state = ContextState.for_deployment(deployment)
+    decoder = msgspec.json.Decoder(Pose)
+    started = time.perf_counter()
+    tick = started
+    for payload in payloads:
+        state.update_pose(decoder.decode(payload))
+        now = time.perf_counter()
+        if now - tick >= 0.05:
+            state.evaluate_facing()
+            tick = now
+    return count / (time.perf_counter() - started)
+
+
+def bench_rebuild(endpoint: str, objects: int) -> float:
+    deployment = parse_deployment(deployment_text(endpoint))
+    rng = random.Random(3)
+    with open_session(deployment) as objects_session:
+        agents = []
+        for i in range(objects):
+            pose = Pose(
+                object=f"r{i}",
+                seq=0,
+                time=0.0,
+                x=rng.uniform(0, HALL_CM),
+                y=rng.uniform(0, HALL_CM),
+                heading=90.0,
+                sigma_xy=2.0,
+                sigma_heading=1.0,
+                readers=("R1",),
+                estimator="rigid",
+            )
+            obj = ObjectConfig(id=f"r{i}", a=40.0, b=40.0, readers=(ReaderConfig(id="R1", offset=(0.0, 0.0)),))
+            agent = ObjectAgent(
+                objects_session, deployment.keys, obj, deployment.agent, lambda _s, p=pose: p, keepalive_s=3600.0
+            )
+            now, _, timestamp = stamp(objects_session)
+            agent.process(Scan(object=obj.id, seq=1, time=now, reads=(TagRead("R1", now),)), timestamp)
+            agents.append(agent)
+        time.sleep(0.5)
+        with open_session(deployment) as session:
+            started = time.perf_counter()
+            with ContextAgent(deployment, session) as context:
+                restored = context.rebuild()
+                elapsed = time.perf_counter() - started
+            assert restored == objects, (restored, objects)
+        for agent in agents:
+            agent.close()
+    return elapsed
+
+
+def main() -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--objects", type=int, default=200)
+    parser.add_argument("--poses", type=int, default=300_000)
+    parser.add_argument("--runs", type=int, default=3)
+    parser.add_argument("--rebuild-objects", type=int, default=100)
+    args = parser.parse_args()
+    sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))
+    from conftest import free_port, loopback_config
+
+    endpoint = f"tcp/127.0.0.1:{free_port()}"
+    with zenoh.open(loopback_config("router", listen=[endpoint])):
+        ingest = [bench_ingest(endpoint, args.objects, args.poses) for _ in range(args.runs)]
+        state_only = [bench_state_only(args.objects, args.poses // 3, endpoint) for _ in range(args.runs)]
+        rebuilds = [bench_rebuild(endpoint, args.rebuild_objects) for _ in range(args.runs)]
+        # same density (one object per 8 m²), 20x the objects: the per-update cost should not grow
+        small = [bench_state_only(100, 60_000, endpoint, hall_cm=2828.0) for _ in range(args.runs)]
+        large = [bench_state_only(2000, 60_000, endpoint, hall_cm=12649.0) for _ in range(args.runs)]
+    rate = statistics.median(r for r, _, _ in ingest)
+    alone = statistics.median(state_only)
+    print(f"objects {args.objects}, zones 20, poses per run {args.poses}, runs {args.runs} (medians)")
+    print(f"ingest through Zenoh (decode + update):  {rate:10,.0f} poses/s  (handled {ingest[0][1]:,} in run 1)")
+    print(f"state only (decode + update, no Zenoh):  {alone:10,.0f} poses/s")
+    print(f"ratio Zenoh path / state only:           {rate / alone:10.2f}")
+    print(f"context events published per run:        {statistics.median(e for _, _, e in ingest):10,.0f}")
+    rebuild_ms = statistics.median(rebuilds) * 1000
+    print(f"rebuild of {args.rebuild_objects} objects (new agent, tokens + state get): {rebuild_ms:.0f} ms")
+    small_rate, large_rate = statistics.median(small), statistics.median(large)
+    print(
+        f"state only, 100 vs 2000 objects at equal density: {small_rate:,.0f} vs {large_rate:,.0f} poses/s"
+        f" (ratio {large_rate / small_rate:.2f})"
+    )
+    print(f"target ≥ 50,000 poses/s: {'met' if rate >= 50_000 else 'NOT met'}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,195 @@
+"""History store throughput and query latency (SQLite).
+
+Run by hand: ``.venv/bin/python bench/history.py [--rows 200000] [--runs 5]``.
+
+* ``backend write``: pre-built pose rows written with the store's batch size
+  (``[history] batch_rows``, 2000) in one transaction per batch, WAL, synchronous=NORMAL.
+* ``end to end``: a publisher in another process (spawned) puts Pose samples
+  on Zenoh; the history agent in this process receives, decodes, batches and
+  commits them; rows per second from first sample to last commit.
+* ``trajectory``: one object's hour at 10 Hz (36,000 poses) among 360,000
+  rows, answered by the query code (rows format: SQLite covering-index scan
+  plus JSON encoding), and through Zenoh from a plain client for comparison.
+
+Figures are medians of ``--runs`` runs; the machine is shared, so compare the ratios.
+"""
+
+from __future__ import annotations
+
+import argparse
+import multiprocessing as mp
+import statistics
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import zenoh
+
+from roomsense.agents.history.agent import HistoryAgent
+from roomsense.agents.history.queries import HistoryQueries
+from roomsense.agents.history.records import pose_row
+from roomsense.agents.history.sqlite_backend import SqliteBackend
+from roomsense.agents.session import open_session
+from roomsense.protocol import codec
+from roomsense.protocol.deployment import parse_deployment
+from roomsense.protocol.messages import Pose
+
+
+def deployment_text(endpoint: str) -> str:
+    return f'site = "bench"\nroom = "hist"\n[zenoh]\nconnect = ["{endpoint}"]\n[kqml]\nenabled = false\n'
+
+
+def pose(object_id: str, seq: int, t: float) -> Pose:
+    return Pose(
+        object=object_id,
+        seq=seq,
+        time=t,
+        x=100.0 + seq % 300,
+        y=50.0 + seq % 170,
+        heading=float(seq % 360),
+        sigma_xy=2.5,
+        sigma_heading=1.5,
+        readers=("R1", "R2", "R3", "R4"),
+        estimator="rigid",
+        hlc="7d2a5c3e9f000000/0a1b2c3d4e5f6789",
+    )
+
+
+def bench_write(rows: int, batch: int) -> float:
+    built = []
+    for n in range(rows):
+        p = pose(f"o{n % 10}", n, 1000.0 + n * 0.01)
+        built.append(pose_row(p, codec.encode(p), p.time + 0.001))
+    with tempfile.TemporaryDirectory() as folder:
+        backend = SqliteBackend(f"sqlite:///{folder}/h.sqlite3")
+        started = time.perf_counter()
+        for i in range(0, rows, batch):
+            backend.write(built[i : i + batch])
+        elapsed = time.perf_counter() - started
+        backend.close()
+    return rows / elapsed
+
+
+def publisher(endpoint: str, count: int, ready: mp.Event, go: mp.Event) -> None:  # type: ignore[type-arg]
+    deployment = parse_deployment(deployment_text(endpoint))
+    base = int(time.time() * 1000)
+    payloads = [(f"o{n % 20}", codec.encode(pose(f"o{n % 20}", base + n, time.time()))) for n in range(count)]
+    encoding = codec.encoding_for(pose("x", 0, 0.0))
+    with open_session(deployment) as session:
+        pubs = {
+            o: session.declare_publisher(
+                f"bench/hist/objects/{o}/pose", encoding=encoding, congestion_control=zenoh.CongestionControl.BLOCK
+            )
+            for o in {o for o, _ in payloads}
+        }
+        ready.set()
+        go.wait()
+        for object_id, payload in payloads:
+            pubs[object_id].put(payload)
+        time.sleep(1.0)
+        for pub in pubs.values():
+            pub.undeclare()
+
+
+def bench_end_to_end(endpoint: str, count: int) -> float:
+    deployment = parse_deployment(deployment_text(endpoint))
+    ctx = mp.get_context("spawn")
+    ready, go = ctx.Event(), ctx.Event()
+    proc = ctx.Process(target=publisher, args=(endpoint, count, ready, go))
+    proc.start()
+    with tempfile.TemporaryDirectory() as folder:
+        backend = SqliteBackend(f"sqlite:///{folder}/h.sqlite3")
+        with open_session(deployment) as session, HistoryAgent(deployment, session, backend, backfill=False) as store:
+            ready.wait(60)
+            time.sleep(0.5)
+            go.set()
+            first = None
+            while store.inserted < count:
+                if first is None and store.ingest.received:
+                    first = time.perf_counter()
+                time.sleep(0.001)
+                if first is not None and time.perf_counter() - first > 120:
+                    break
+            elapsed = time.perf_counter() - (first or time.perf_counter())
+            inserted = store.inserted
+        backend.close()
+    proc.join(30)
+    return inserted / max(elapsed, 1e-9)
+
+
+def bench_trajectory(endpoint: str, runs: int) -> tuple[float, float, float, float]:
+    deployment = parse_deployment(deployment_text(endpoint))
+    with tempfile.TemporaryDirectory() as folder:
+        backend = SqliteBackend(f"sqlite:///{folder}/h.sqlite3")
+        start = 1_765_000_000.0
+        for k in range(10):
+            rows = []
+            for n in range(36_000):
+                p = pose(f"walker{k}", n, start + n * 0.1)
+                rows.append(pose_row(p, codec.encode(p), p.time))
+            for i in range(0, len(rows), 2000):
+                backend.write(rows[i : i + 2000])
+        queries = HistoryQueries(backend)
+        params = {"from": str(start), "to": str(start + 3600.0)}
+
+        def timed(fmt: str) -> float:
+            samples = []
+            for _ in range(runs):
+                t0 = time.perf_counter()
+                body = queries.answer(["objects", "walker3", "trajectory"], {**params, "format": fmt})
+                samples.append(time.perf_counter() - t0)
+            assert len(body) > 100_000
+            return statistics.median(samples) * 1000
+
+        rows_ms, columns_ms, poses_ms = timed("rows"), timed("columns"), timed("poses")
+        with (
+            open_session(deployment) as session,
+            HistoryAgent(deployment, session, backend, backfill=False),
+            open_session(deployment) as client,
+        ):
+            selector = f"bench/hist/history/objects/walker3/trajectory?from={start};to={start + 3600.0}"
+            samples = []
+            for _ in range(runs):
+                t0 = time.perf_counter()
+                replies = [r for r in client.get(selector, timeout=10.0) if r.ok is not None]
+                samples.append(time.perf_counter() - t0)
+                assert replies and b'"count":36000' in replies[0].ok.payload.to_bytes()
+            zenoh_ms = statistics.median(samples) * 1000
+        backend.close()
+    return rows_ms, columns_ms, poses_ms, zenoh_ms
+
+
+def main() -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--rows", type=int, default=200_000)
+    parser.add_argument("--batch", type=int, default=2000)
+    parser.add_argument("--runs", type=int, default=5)
+    parser.add_argument("--e2e-rows", type=int, default=200_000)
+    args = parser.parse_args()
+    sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))
+    from conftest import free_port, loopback_config
+
+    writes = [bench_write(args.rows, args.batch) for _ in range(args.runs)]
+    endpoint = f"tcp/127.0.0.1:{free_port()}"
+    with zenoh.open(loopback_config("router", listen=[endpoint])):
+        e2e = [bench_end_to_end(endpoint, args.e2e_rows) for _ in range(max(1, args.runs // 2))]
+        rows_ms, columns_ms, poses_ms, zenoh_ms = bench_trajectory(endpoint, max(args.runs, 7))
+    write_rate, e2e_rate = statistics.median(writes), statistics.median(e2e)
+    print(f"runs {args.runs} (medians), batch {args.batch} rows, SQLite WAL synchronous=NORMAL")
+    print(f"backend write:                     {write_rate:10,.0f} rows/s")
+    ratio = e2e_rate / write_rate
+    print(f"end to end (Zenoh → decode → commit): {e2e_rate:7,.0f} rows/s  (ratio to backend write {ratio:.2f})")
+    print(f"trajectory 36,000 points, rows:    {rows_ms:8.1f} ms")
+    print(f"trajectory 36,000 points, columns: {columns_ms:8.1f} ms")
+    print(f"trajectory 36,000 points, poses:   {poses_ms:8.1f} ms  (full Pose JSON)")
+    print(f"trajectory through a Zenoh get:    {zenoh_ms:8.1f} ms  (rows format, plain client)")
+    print(
+        f"targets: ≥ 100,000 rows/s {'met' if write_rate >= 100_000 else 'NOT met'};"
+        f" 36,000-point trajectory ≤ 50 ms {'met' if rows_ms <= 50 else 'NOT met'}"
+    )
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

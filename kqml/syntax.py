@@ -1,0 +1,801 @@
+"""KQML's surface syntax: an incremental parser over byte chunks and a conservative serializer.
+
+Data model (what the parser yields and the serializer accepts):
+
+* a list ``( ... )`` is a Python ``tuple`` (the serializer also takes ``list``);
+* a token is a ``str`` (a *symbol*), or an ``int`` / ``float`` when it reads as a number;
+  ``|...|`` is a symbol too, so ``|42|`` is the symbol ``"42"``, not the number;
+* a string ``"..."`` or ``#N"..."`` is a :class:`KString` (a ``str`` subclass);
+* ``'x``, `````x`` and ``,x`` are :class:`Quote` values.
+
+Framing is by balanced parentheses, never by newline: strings may hold raw newlines.
+Counted strings ``#N"...`` follow pykqml and count characters, not bytes. The parser bounds
+the size of a message and its nesting depth; after any error it skips the rest of the broken
+message (tracking strings and parentheses, keeping no data) and resumes with the next one.
+"""
+
+from __future__ import annotations
+
+import math
+import numbers
+import re
+from dataclasses import dataclass
+from typing import Any, TypeAlias
+
+from .errors import KqmlSyntaxError, MessageTooLarge, NestingTooDeep, SerializeError
+
+__all__ = [
+    "DEFAULT_MAX_DEPTH",
+    "DEFAULT_MAX_MESSAGE_BYTES",
+    "KString",
+    "Parser",
+    "Quote",
+    "Raw",
+    "Value",
+    "dumps",
+    "encode_line",
+    "loads",
+    "loads_all",
+]
+
+DEFAULT_MAX_MESSAGE_BYTES = 1 << 20
+DEFAULT_MAX_DEPTH = 64
+
+
+class KString(str):
+    """A KQML string literal, as opposed to a symbol (a plain ``str``)."""
+
+    __slots__ = ()
+
+    def __repr__(self) -> str:
+        return f"KString({str.__repr__(self)})"
+
+
+class Raw(str):
+    """Text the serializer copies verbatim: an already serialized expression (built by this package only)."""
+
+    __slots__ = ()
+
+
+@dataclass(frozen=True, slots=True)
+class Quote:
+    """A quoted form: ``mark`` is ``'`` (quote), ````` (backquote) or ``,`` (unquote)."""
+
+    mark: str
+    value: Any
+
+
+Value: TypeAlias = "str | KString | int | float | tuple[Value, ...] | Quote"
+
+# ---------------------------------------------------------------- lexer
+
+_CTRL = rb"\x00-\x08\x0e-\x1f\x7f"
+_LEX = re.compile(
+    rb"[ \t\n\r\f\v]*(?:"
+    rb"(\()"  # 1 open
+    rb"|(\))"  # 2 close
+    rb"|([^ \t\n\r\f\v()\"'`#|," + _CTRL + rb"][^ \t\n\r\f\v()\"'`#" + _CTRL + rb"]*)"  # 3 token
+    rb'|"([^"\\]*(?:\\.[^"\\]*)*)"'  # 4 string body
+    rb"|\|([^|\\]*(?:\\.[^|\\]*)*)\|"  # 5 |symbol| body
+    rb'|#([0-9]{1,12})"'  # 6 counted string length
+    rb"|(['`,])"  # 7 quote mark
+    rb")",
+    re.S,
+)
+_FAST = re.compile(
+    rb"([ \t\n\r\f\v]*)([()'`,]"
+    rb"|[^ \t\n\r\f\v()\"'`#|," + _CTRL + rb"][^ \t\n\r\f\v()\"'`#" + _CTRL + rb"]*"
+    rb'|"[^"\\]*(?:\\.[^"\\]*)*"'
+    rb"|\|[^|\\]*(?:\\.[^|\\]*)*\|"
+    rb"|[^ \t\n\r\f\v])",
+    re.S,
+)
+_QUOTE_BYTES = frozenset(b"'`,")
+_SPECIAL = re.compile(rb"[\"|#'`,\\" + _CTRL + rb"]")
+_MISSING = object()
+_ATOM_CACHE: dict[bytes, Any] = {}
+_CACHE_ENTRIES = 65536
+_EXACT_ONLY = frozenset(b"#" + bytes(range(0x20)) + b"\x7f")
+_CACHE_TOKEN_BYTES = 64
+_WS = re.compile(rb"[ \t\n\r\f\v]*")
+_HASH_PARTIAL = re.compile(rb"#[0-9]{0,12}")
+_STRING_ESCAPE = re.compile(rb"\\(.)", re.S)
+_BAR_ESCAPE = re.compile(r"\\(x[0-9a-fA-F]{2}|u[0-9a-fA-F]{4}|U[0-9a-fA-F]{8}|.)", re.S)
+_NUMBER = re.compile(r"[+-]?(?:[0-9]+\.?[0-9]*(?:[eE][+-]?[0-9]+)?|\.[0-9]+(?:[eE][+-]?[0-9]+)?)")
+_INTEGER = re.compile(r"[+-]?[0-9]+")
+_NUMBER_START = frozenset(b"0123456789+-.")
+_NON_CONTINUATION = bytes(b for b in range(256) if not 0x80 <= b <= 0xBF)
+
+_SKIP_NORMAL = re.compile(rb'[()"|#]')
+_SKIP_STRING = re.compile(rb'["\\]')
+_SKIP_BAR = re.compile(rb"[|\\]")
+_OPEN, _CLOSE, _DQUOTE, _BAR, _HASH = 0x28, 0x29, 0x22, 0x7C, 0x23
+_SUB_NORMAL, _SUB_STRING, _SUB_BAR, _SUB_COUNTED, _SUB_HASH = range(5)
+
+
+def _token_value(raw: bytes) -> Any:
+    text = raw.decode()
+    if raw[0] in _NUMBER_START and _NUMBER.fullmatch(text):
+        return int(text) if _INTEGER.fullmatch(text) else float(text)
+    return text
+
+
+def _atom(token: bytes) -> Any:
+    """The value of one complete token, string or |symbol| from the fast path; _MISSING if it needs the exact parser."""
+    c = token[0]
+    if c == 0x22:
+        if len(token) < 2:
+            return _MISSING
+        body = token[1:-1]
+        if b"\\" in body:
+            body = _STRING_ESCAPE.sub(rb"\1", body)
+        return KString(body.decode())
+    if c == 0x7C:
+        if len(token) < 2:
+            return _MISSING
+        text = token[1:-1].decode()
+        return _BAR_ESCAPE.sub(_bar_unescape, text) if "\\" in text else text
+    if c == 0x23 or c < 0x20 or c == 0x7F or c in _QUOTE_BYTES:
+        return _MISSING  # counted strings, bad bytes and quote marks go to the exact parser
+    return _token_value(token)
+
+
+def _bar_unescape(match: re.Match[str]) -> str:
+    body = match.group(1)
+    if len(body) > 1:
+        return chr(int(body[1:], 16))
+    return body
+
+
+def _advance_chars(buf: bytes, pos: int, count: int) -> tuple[int, int]:
+    """Move over ``count`` UTF-8 characters from ``pos``; returns (new position, characters still missing)."""
+    n = len(buf)
+    end = pos
+    remaining = count
+    while remaining > 0 and end < n:
+        step_end = min(end + remaining, n)
+        chunk = buf[end:step_end]
+        remaining -= len(chunk) - len(chunk.translate(None, _NON_CONTINUATION))
+        end = step_end
+    while end < n and 0x80 <= buf[end] <= 0xBF:
+        end += 1
+    return end, remaining
+
+
+class Parser:
+    """Incremental KQML reader: :meth:`feed` takes bytes in any chunks and returns what completed.
+
+    The result of :meth:`feed` is a list, in stream order, of complete top-level lists (tuples)
+    and :class:`~roomsense.kqml.errors.KqmlSyntaxError` instances for broken ones; errors are
+    returned, not raised, so one bad message never hides the good ones around it.
+    """
+
+    __slots__ = (
+        "_buf",
+        "_msg_start",
+        "_offset",
+        "_skip_count",
+        "_skip_depth",
+        "_skip_digits",
+        "_skip_escape",
+        "_skip_sub",
+        "_skipping",
+        "_stack",
+        "max_depth",
+        "max_message_bytes",
+    )
+
+    def __init__(self, *, max_message_bytes: int = DEFAULT_MAX_MESSAGE_BYTES, max_depth: int = DEFAULT_MAX_DEPTH):
+        if max_message_bytes < 2 or max_depth < 1:
+            raise ValueError("max_message_bytes must be >= 2 and max_depth >= 1")
+        self.max_message_bytes = max_message_bytes
+        self.max_depth = max_depth
+        self.reset()
+
+    def reset(self) -> None:
+        """Drop any partly received message (used after a peer left a message open for too long)."""
+        self._offset = getattr(self, "_offset", 0) + len(getattr(self, "_buf", b""))
+        self._buf = b""
+        self._stack: list[Any] = []
+        self._msg_start = 0
+        self._skipping = False
+        self._skip_depth = 0
+        self._skip_sub = _SUB_NORMAL
+        self._skip_escape = False
+        self._skip_count = 0
+        self._skip_digits = 0
+
+    @property
+    def pending(self) -> bool:
+        """True while part of a message (or of a message being skipped) is buffered."""
+        return bool(self._stack) or self._skipping or bool(self._buf.strip())
+
+    @property
+    def buffered_bytes(self) -> int:
+        return len(self._buf)
+
+    # ------------------------------------------------------------ errors and skipping
+
+    def _excerpt(self, buf: bytes, p: int) -> str:
+        return buf[max(0, p - 16) : p + 16].decode("utf-8", "replace")
+
+    def _list_depth(self) -> int:
+        return sum(1 for frame in self._stack if type(frame) is list)
+
+    def _start_skip(self, depth: int, sub: int = _SUB_NORMAL, count: int = 0) -> None:
+        self._stack = []
+        self._skipping = True
+        self._skip_depth = depth
+        self._skip_sub = sub
+        self._skip_escape = False
+        self._skip_count = count
+        self._skip_digits = 0
+
+    def _skip(self, buf: bytes, pos: int) -> int:
+        """Consume a rejected message's bytes without keeping them; returns where normal parsing resumes."""
+        n = len(buf)
+        while pos < n:
+            if self._skip_escape:
+                self._skip_escape = False
+                pos += 1
+                continue
+            sub = self._skip_sub
+            if sub == _SUB_NORMAL:
+                m = _SKIP_NORMAL.search(buf, pos)
+                if m is None:
+                    return n
+                c = buf[m.start()]
+                pos = m.end()
+                if c == _OPEN:
+                    self._skip_depth += 1
+                elif c == _CLOSE:
+                    self._skip_depth -= 1
+                    if self._skip_depth <= 0:
+                        self._skipping = False
+                        return pos
+                elif c == _DQUOTE:
+                    self._skip_sub = _SUB_STRING
+                elif c == _BAR:
+                    self._skip_sub = _SUB_BAR
+                else:
+                    self._skip_sub = _SUB_HASH
+                    self._skip_digits = 0
+            elif sub in (_SUB_STRING, _SUB_BAR):
+                m = (_SKIP_STRING if sub == _SUB_STRING else _SKIP_BAR).search(buf, pos)
+                if m is None:
+                    return n
+                pos = m.end()
+                if buf[m.start()] == 0x5C:
+                    self._skip_escape = True
+                else:
+                    self._skip_sub = _SUB_NORMAL
+                    if self._skip_depth <= 0:
+                        self._skipping = False
+                        return pos
+            elif sub == _SUB_HASH:
+                c = buf[pos]
+                if 0x30 <= c <= 0x39:
+                    self._skip_digits = min(self._skip_digits * 10 + c - 0x30, 1 << 40)
+                    pos += 1
+                elif c == _DQUOTE:
+                    self._skip_sub = _SUB_COUNTED
+                    self._skip_count = self._skip_digits
+                    pos += 1
+                else:
+                    self._skip_sub = _SUB_NORMAL
+            else:
+                pos, self._skip_count = _advance_chars(buf, pos, self._skip_count)
+                if self._skip_count == 0:
+                    self._skip_sub = _SUB_NORMAL
+                    if self._skip_depth <= 0:
+                        self._skipping = False
+                        return pos
+        return pos
+
+    # ------------------------------------------------------------ parsing
+
+    def feed(self, data: bytes) -> list[Any]:
+        out: list[Any] = []
+        buf = self._buf + data if self._buf else bytes(data)
+        pos = 0
+        n = len(buf)
+        if self._skipping:
+            pos = self._skip(buf, 0)
+            if self._skipping:
+                self._offset += n
+                self._buf = b""
+                return out
+        stack = self._stack
+        limit = self.max_message_bytes
+        if not stack:
+            pos = self._fast(buf, pos, out)
+        match = _LEX.match
+        while True:
+            m = match(buf, pos)
+            if m is None:
+                p = _WS.match(buf, pos).end()
+                if p >= n:
+                    pos = p
+                    break
+                c = buf[p]
+                if c in (_DQUOTE, _BAR) or (c == _HASH and _HASH_PARTIAL.fullmatch(buf, p)):
+                    pos = p  # an unterminated string, |symbol| or count: wait for more bytes
+                    break
+                reason = 'bad counted string (want #<digits>")' if c == _HASH else f"unexpected byte 0x{c:02x}"
+                err = KqmlSyntaxError(reason, offset=self._offset + p, excerpt=self._excerpt(buf, p))
+                pos = p + 1
+                if stack:
+                    out.append(err)
+                    self._start_skip(self._list_depth())
+                    stack = self._stack
+                    pos = self._skip(buf, pos)
+                    if self._skipping:
+                        break
+                else:
+                    out.append(err)
+                continue
+            kind = m.lastindex
+            if kind == 3 and m.end() == n:
+                pos = m.start(3)  # a token touching the end of the data may go on in the next chunk
+                break
+            pos = m.end()
+            if kind == 1:
+                if not stack:
+                    self._msg_start = self._offset + m.start(1)
+                elif len(stack) >= self.max_depth:
+                    out.append(
+                        NestingTooDeep(
+                            f"nesting deeper than {self.max_depth}",
+                            offset=self._offset + m.start(1),
+                            excerpt=self._excerpt(buf, m.start(1)),
+                        )
+                    )
+                    self._start_skip(self._list_depth() + 1)
+                    stack = self._stack
+                    pos = self._skip(buf, pos)
+                    if self._skipping:
+                        break
+                    continue
+                stack.append([])
+                continue
+            if kind == 2:
+                if not stack:
+                    out.append(
+                        KqmlSyntaxError(
+                            "unbalanced ')'", offset=self._offset + m.start(2), excerpt=self._excerpt(buf, m.start(2))
+                        )
+                    )
+                    continue
+                top = stack.pop()
+                if type(top) is not list:
+                    out.append(
+                        KqmlSyntaxError(
+                            f"quote mark {top!r} before ')'",
+                            offset=self._offset + m.start(2),
+                            excerpt=self._excerpt(buf, m.start(2)),
+                        )
+                    )
+                    depth = self._list_depth() - 1
+                    if depth > 0:
+                        self._start_skip(depth)
+                        stack = self._stack
+                        pos = self._skip(buf, pos)
+                        if self._skipping:
+                            break
+                    else:
+                        self._stack = stack = []
+                    continue
+                value: Any = tuple(top)
+            elif kind == 3:
+                try:
+                    value = _token_value(m.group(3))
+                except UnicodeDecodeError:
+                    value = self._fail_value(out, "invalid UTF-8 in token", buf, m.start(3))
+            elif kind == 4:
+                body = m.group(4)
+                if b"\\" in body:
+                    body = _STRING_ESCAPE.sub(rb"\1", body)
+                try:
+                    value = KString(body.decode())
+                except UnicodeDecodeError:
+                    value = self._fail_value(out, "invalid UTF-8 in string", buf, m.start(4))
+            elif kind == 5:
+                try:
+                    text = m.group(5).decode()
+                    value = _BAR_ESCAPE.sub(_bar_unescape, text) if "\\" in text else text
+                except (UnicodeDecodeError, ValueError):
+                    value = self._fail_value(out, "invalid |symbol|", buf, m.start(5))
+            elif kind == 6:
+                count = int(m.group(6))
+                hash_at = m.start(6) - 1
+                if count > limit:
+                    out.append(
+                        MessageTooLarge(
+                            f"counted string of {count} characters exceeds the {limit}-byte message limit",
+                            offset=self._offset + hash_at,
+                        )
+                    )
+                    self._start_skip(self._list_depth(), _SUB_COUNTED, count)
+                    stack = self._stack
+                    pos = self._skip(buf, pos)
+                    if self._skipping:
+                        break
+                    continue
+                end, missing = _advance_chars(buf, pos, count)
+                if missing:
+                    pos = hash_at
+                    break
+                try:
+                    text = buf[pos:end].decode()
+                except UnicodeDecodeError as exc:
+                    if end == n and exc.reason == "unexpected end of data":
+                        pos = hash_at
+                        break
+                    text = None
+                if text is None:
+                    value = self._fail_value(out, "invalid UTF-8 in counted string", buf, hash_at)
+                else:
+                    value = KString(text)
+                pos = end
+            else:
+                if len(stack) >= self.max_depth:
+                    out.append(NestingTooDeep(f"nesting deeper than {self.max_depth}", offset=self._offset + pos - 1))
+                    self._start_skip(self._list_depth())
+                    stack = self._stack
+                    pos = self._skip(buf, pos)
+                    if self._skipping:
+                        break
+                    continue
+                stack.append(m.group(7).decode())
+                continue
+            if value is _BROKEN:
+                if stack:
+                    self._start_skip(self._list_depth())
+                    stack = self._stack
+                    pos = self._skip(buf, pos)
+                    if self._skipping:
+                        break
+                continue
+            while stack and type(stack[-1]) is str:
+                value = Quote(stack.pop(), value)
+            if stack:
+                stack[-1].append(value)
+            elif type(value) is tuple:
+                size = self._offset + pos - self._msg_start
+                if size > limit:
+                    out.append(
+                        MessageTooLarge(
+                            f"message of {size} bytes exceeds the {limit}-byte limit", offset=self._msg_start
+                        )
+                    )
+                else:
+                    out.append(value)
+                if pos < n:
+                    pos = self._fast(buf, pos, out)
+            else:
+                out.append(
+                    KqmlSyntaxError(
+                        "expected '(' to open a message", offset=self._offset + pos - 1, excerpt=self._excerpt(buf, pos)
+                    )
+                )
+        # out of data: keep the unconsumed tail, refuse it if the message grew too large
+        if self._skipping:
+            self._offset += n
+            self._buf = b""
+            return out
+        tail = buf[pos:] if pos < n else b""
+        if stack or tail:
+            start = self._msg_start if stack else self._offset + pos
+            size = self._offset + n - start
+            if size > limit:
+                out.append(MessageTooLarge(f"message exceeds the {limit}-byte limit", offset=start))
+                self._start_skip(self._list_depth())
+                resume = self._skip(tail, 0)
+                if self._skipping or resume >= len(tail):
+                    self._offset += n
+                    self._buf = b""
+                    return out
+                self._offset += pos + resume
+                self._buf = b""
+                return out + self.feed(tail[resume:])
+        self._offset += pos
+        self._buf = tail
+        return out
+
+    def _fast(self, buf: bytes, pos: int, out: list[Any]) -> int:
+        """Run the fast paths while they make progress; returns where the exact parser takes over.
+
+        Messages made of parentheses and plain tokens only are split in C (:meth:`_feed_plain`);
+        a message with a string, a |symbol| or a quote goes through one regex call
+        (:meth:`_feed_complete`) over a window that ends at the next line starting with ``(``.
+        """
+        n = len(buf)
+        limit = self.max_message_bytes
+        budget = 512
+        while pos < n:
+            end = min(n, pos + limit)
+            special = _SPECIAL.search(buf, pos, end)
+            stop = end if special is None else special.start()
+            if stop > pos:
+                advanced = self._feed_plain(buf, pos, stop, out)
+                if advanced > pos:
+                    pos = advanced
+                    continue
+            if special is None or buf[stop] in _EXACT_ONLY:
+                break  # a counted string or a bad byte: only the exact parser handles those
+            # the regex pass covers the message holding the special byte, up to the next line that opens
+            # a message; its reach grows while it succeeds, so a failing pass never costs much
+            reach = min(end, stop + budget)
+            next_line = buf.find(b"\n(", stop, reach)
+            window = (next_line if next_line >= 0 else reach) - pos
+            advanced = self._feed_complete(buf, pos, out, window)
+            if advanced == pos:
+                break
+            pos = advanced
+            budget = min(budget * 2, 1 << 16)
+        return pos
+
+    def _feed_plain(self, buf: bytes, pos: int, stop: int, out: list[Any]) -> int:
+        """Whole messages of ``buf[pos:stop]``, a region without strings, |symbols|, quotes, # or bad bytes."""
+        region = buf[pos:stop]
+        tokens = region.replace(b"(", b" ( ").replace(b")", b" ) ").split()
+        top: list[Any] | None = None
+        parents: list[list[Any]] = []
+        depth_limit = self.max_depth - 1
+        cache = _ATOM_CACHE
+        closes = closes_done = 0
+        complete = False
+        for token in tokens:
+            if token == b"(":
+                if top is not None:
+                    if len(parents) >= depth_limit:
+                        break
+                    parents.append(top)
+                top = []
+            elif token == b")":
+                if top is None:
+                    break
+                closes += 1
+                value = tuple(top)
+                if parents:
+                    top = parents.pop()
+                    top.append(value)
+                else:
+                    out.append(value)
+                    top = None
+                    closes_done = closes
+            else:
+                if top is None:
+                    break
+                value = cache.get(token, _MISSING)
+                if value is _MISSING:
+                    try:
+                        value = _token_value(token)
+                    except UnicodeDecodeError:
+                        break
+                    if len(token) <= _CACHE_TOKEN_BYTES and len(cache) < _CACHE_ENTRIES:
+                        cache[token] = value
+                top.append(value)
+        else:
+            complete = top is None
+        if closes_done == 0:
+            return pos
+        if complete:
+            return pos + len(region.rstrip(b" \t\n\r\f\v"))
+        total = region.count(b")")
+        if closes_done * 2 < total:
+            at = -1
+            for _ in range(closes_done):
+                at = region.find(b")", at + 1)
+            return pos + at + 1
+        at = len(region)
+        for _ in range(total - closes_done + 1):  # back over the unfinished closes to the last finished one
+            at = region.rfind(b")", 0, at)
+        return pos + at + 1
+
+    def _feed_complete(self, buf: bytes, pos: int, out: list[Any], window: int) -> int:
+        """Fast path: tokenize one window in one C call and build whole messages; returns where it stopped.
+
+        It stops at the first thing that needs care (a counted string, a bad byte, an unfinished
+        string, the depth limit, anything outside a list) and leaves it to the exact parser. Its
+        window is never larger than the size limit, so no message it builds can be too large.
+        """
+        end = min(len(buf), pos + window)
+        pairs = _FAST.findall(buf, pos, end)
+        top: list[Any] | None = None
+        parents: list[list[Any]] = []
+        depth_limit = self.max_depth - 1
+        cache = _ATOM_CACHE
+        done = 0  # pairs consumed by complete messages
+        index = 0
+        try:
+            for index, (_, token) in enumerate(pairs):
+                c = token[0]
+                if c == 0x28:
+                    if top is not None:
+                        if len(parents) >= depth_limit:
+                            break
+                        parents.append(top)
+                    top = []
+                elif c == 0x29:
+                    if top is None:
+                        break
+                    value = tuple(top)
+                    if parents:
+                        top = parents.pop()
+                        top.append(value)
+                    else:
+                        out.append(value)
+                        top = None
+                        done = index + 1
+                else:
+                    if top is None:
+                        break
+                    value = cache.get(token, _MISSING)
+                    if value is _MISSING:
+                        value = _atom(token)
+                        if value is _MISSING:
+                            break
+                        if len(token) <= _CACHE_TOKEN_BYTES and len(cache) < _CACHE_ENTRIES:
+                            cache[token] = value
+                    top.append(value)
+        except (UnicodeDecodeError, ValueError):
+            return _boundary(buf, pos, end, pairs, done)  # the exact parser reports the bad token
+        return _boundary(buf, pos, end, pairs, done)
+
+    def _fail_value(self, out: list[Any], reason: str, buf: bytes, p: int) -> Any:
+        out.append(KqmlSyntaxError(reason, offset=self._offset + p, excerpt=self._excerpt(buf, p)))
+        return _BROKEN
+
+
+_BROKEN = object()
+
+
+def _boundary(buf: bytes, pos: int, end: int, pairs: list[tuple[bytes, bytes]], done: int) -> int:
+    """The byte offset just after the first ``done`` (whitespace, token) pairs found from ``pos``."""
+    if done == 0:
+        return pos
+    if done * 2 < len(pairs):
+        return pos + sum(len(ws) + len(tok) for ws, tok in pairs[:done])
+    # count back from the window's last token: the pairs cover every byte but trailing whitespace
+    last = pos + len(buf[pos:end].rstrip(b" \t\n\r\f\v"))
+    return last - sum(len(ws) + len(tok) for ws, tok in pairs[done:])
+
+
+def loads_all(data: bytes | str, **limits: int) -> list[Any]:
+    """Parse every complete message in ``data``; raises the first syntax error, or on a truncated message."""
+    parser = Parser(**limits)
+    raw = data.encode() if isinstance(data, str) else data
+    items = parser.feed(raw) + parser.feed(b"\n")
+    for item in items:
+        if isinstance(item, KqmlSyntaxError):
+            raise item
+    if parser.pending:
+        raise KqmlSyntaxError("truncated message", offset=len(raw))
+    return items
+
+
+def loads(data: bytes | str, **limits: int) -> Any:
+    """Parse exactly one expression: a list, or a single atom (``loads("?x")`` is ``"?x"``)."""
+    raw = data.encode() if isinstance(data, str) else data
+    stripped = raw.strip()
+    if stripped[:1] == b"(":
+        items = loads_all(raw, **limits)
+        if len(items) != 1:
+            raise KqmlSyntaxError(f"expected one expression, found {len(items)}")
+        return items[0]
+    wrapped = loads_all(b"(" + raw + b"\n)", **limits)[0]
+    if len(wrapped) != 1:
+        raise KqmlSyntaxError(f"expected one expression, found {len(wrapped)}")
+    return wrapped[0]
+
+
+# ---------------------------------------------------------------- serializer
+
+_BARE = re.compile(r"[A-Za-z0-9!$%&*+\-./:;<=>?@^_~\[\]{}]+")
+_BAR_SAFE = frozenset("ABCDEFGHIJKLMNOPQRSTUVWXYZabcdefghijklmnopqrstuvwxyz0123456789!$%&*+-./:;<=>?@^_~[]{}")
+_QUOTED_SAFE = re.compile(r"[ -\[\]-~]*")  # printable ASCII without backslash; '"' is escaped
+_SYMBOL_CACHE: dict[str, str] = {}
+_QUOTE_MARKS = frozenset("'`,")
+
+
+def _symbol_text(name: str) -> str:
+    text = _SYMBOL_CACHE.get(name)
+    if text is not None:
+        return text
+    if _BARE.fullmatch(name) and not _NUMBER.fullmatch(name):
+        text = name
+    else:
+        parts = []
+        for ch in name:
+            if ch in _BAR_SAFE:
+                parts.append(ch)
+            else:
+                code = ord(ch)
+                parts.append(
+                    f"\\x{code:02x}" if code < 0x100 else f"\\u{code:04x}" if code < 0x10000 else f"\\U{code:08x}"
+                )
+        text = "|" + "".join(parts) + "|"
+    if len(name) <= _CACHE_TOKEN_BYTES and len(_SYMBOL_CACHE) < _CACHE_ENTRIES:
+        _SYMBOL_CACHE[name] = text
+    return text
+
+
+def _string_text(value: str) -> str:
+    if _QUOTED_SAFE.fullmatch(value):
+        return '"' + value.replace('"', '\\"') + '"'
+    try:
+        value.encode()
+    except UnicodeEncodeError as exc:
+        raise SerializeError(f"string holds an unencodable character at index {exc.start}") from None
+    return f'#{len(value)}"{value}'
+
+
+def _float_text(value: float) -> str:
+    if not math.isfinite(value):
+        raise SerializeError(f"{value!r} has no KQML form")
+    return repr(value)
+
+
+def _dump_list(value: tuple[Any, ...] | list[Any]) -> str:
+    parts = []
+    for item in value:
+        kind = type(item)
+        if kind is str:
+            text = _SYMBOL_CACHE.get(item)
+            parts.append(text if text is not None else _symbol_text(item))
+        elif kind is tuple:
+            parts.append(_dump_list(item))
+        elif kind is float:
+            parts.append(_float_text(item))
+        else:
+            parts.append(_dump(item))
+    return "(" + " ".join(parts) + ")"
+
+
+def _dump(value: Any) -> str:
+    kind = type(value)
+    if kind is str:
+        return _symbol_text(value)
+    if kind is tuple or kind is list:
+        return _dump_list(value)
+    if kind is float:
+        return _float_text(value)
+    if kind is int:
+        return str(value)
+    if kind is KString:
+        return _string_text(value)
+    if kind is Raw:
+        return value
+    if kind is bool:
+        return "true" if value else "false"
+    if kind is Quote:
+        if value.mark not in _QUOTE_MARKS:
+            raise SerializeError(f"unknown quote mark {value.mark!r}")
+        return value.mark + _dump(value.value)
+    if value is None:
+        return "nil"
+    to_expr = getattr(value, "to_expr", None)
+    if to_expr is not None:
+        return _dump(to_expr())
+    if isinstance(value, numbers.Integral):
+        return str(int(value))
+    if isinstance(value, numbers.Real):
+        return _float_text(float(value))
+    if isinstance(value, KString):
+        return _string_text(value)
+    if isinstance(value, str):
+        return _symbol_text(str(value))
+    if isinstance(value, tuple | list):
+        return "(" + " ".join([_dump(item) for item in value]) + ")"
+    raise SerializeError(f"cannot write a {kind.__name__} as KQML: {value!r}")
+
+
+def dumps(value: Any) -> str:
+    """The KQML text of ``value``: single spaces, ASCII tokens, no newline outside counted strings."""
+    return _dump(value)
+
+
+def encode_line(value: Any) -> bytes:
+    """One message on the wire: its text, UTF-8, followed by a newline."""
+    return (_dump(value) + "\n").encode()

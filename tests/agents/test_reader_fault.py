@@ -1,0 +1,143 @@
+"""A real RDM6300 driver on a pty whose device goes away and comes back, next to three simulated readers."""
+
+from __future__ import annotations
+
+import threading
+import time
+from collections.abc import Iterator
+from pathlib import Path
+
+import pytest
+import zenoh
+
+from roomsense.agents.object.runner import ObjectAgentOptions, run_object_agent
+from roomsense.agents.readers.simdevice import Rdm6300Device, SimTag
+from roomsense.agents.readers.simtransport import PtyTransport
+from roomsense.agents.session import decode_sample, open_session
+from roomsense.agents.sim.motion import SimulatedObject
+from roomsense.protocol.deployment import parse_deployment
+from roomsense.protocol.geometry import nearest_tag
+from roomsense.protocol.messages import ObjectEvent, Pose, ReaderDown, ReaderUp
+
+UID = "0A1B2C3D4E"
+
+BASE = """
+site = "lab"
+room = "test"
+[agent]
+scan_hz = 20.0
+placed_after_s = 0.3
+reopen_min_s = 0.05
+reopen_max_s = 0.4
+[[carpets]]
+id = "main"
+pad_width = 60.0
+pad_height = 60.0
+tag_width = 8.5
+tag_height = 5.5
+pads_m = 5
+pads_n = 3
+columns = 7
+rows = 11
+layout = { pattern = "checkerboard", parity = 0 }
+[[objects]]
+id = "cart"
+a = 49.0
+b = 55.0
+readers = [
+  { id = "R1", offset = [20.5, -23.5] },
+  { id = "R2", offset = [-20.5, -23.5] },
+  { id = "R3", offset = [-20.5, 23.5] },
+  { id = "R4", offset = [20.5, 23.5] },
+]
+motion = { route = "static", waypoints = [[120.0, 90.0, 0.0]], miss = 0.0, neighbour = 0.0 }
+"""
+
+
+def deployment_with_r1_tag():
+    """The deployment plus a tag map entry: the tag under R1 of the still cart has UID ``UID``."""
+    plain = parse_deployment(BASE)
+    cart = plain.object("cart")
+    simulated = SimulatedObject(plain, cart)
+    x, y = simulated.reader_position("R1", simulated.pose())
+    cell, _distance = nearest_tag(plain.carpet("main"), x, y)
+    tags = f'[[tags]]\nuid = "{UID}"\ncell = [{cell.m}, {cell.n}, {cell.x}, {cell.y}]\ncarpet = "main"\n'
+    return parse_deployment(BASE + tags)
+
+
+def wait_for(predicate, timeout: float = 10.0) -> bool:
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        if predicate():
+            return True
+        time.sleep(0.02)
+    return predicate()
+
+
+@pytest.fixture
+def device(tmp_path: Path) -> Iterator[Rdm6300Device]:
+    rdm = Rdm6300Device(PtyTransport(tmp_path / "R1"), interval=0.01, seed=3)
+    rdm.show(SimTag(UID))
+    rdm.start()
+    yield rdm
+    rdm.stop()
+
+
+def test_reader_down_and_up_while_the_others_keep_the_pose(zenoh_endpoint: str, device: Rdm6300Device) -> None:
+    deployment = deployment_with_r1_tag()
+    log: list[object] = []
+    lock = threading.Lock()
+
+    def on_sample(sample: zenoh.Sample) -> None:
+        kind = Pose if str(sample.key_expr).endswith("/pose") else ObjectEvent
+        with lock:
+            log.append(decode_sample(sample, kind))
+
+    def after(predicate_type: type, reader: str) -> int | None:
+        with lock:
+            for index, message in enumerate(log):
+                if isinstance(message, predicate_type) and message.reader == reader:
+                    return index
+        return None
+
+    def poses_since(index: int) -> list[Pose]:
+        with lock:
+            return [m for m in log[index + 1 :] if isinstance(m, Pose)]
+
+    stop = threading.Event()
+    options = ObjectAgentOptions(
+        object_id="cart",
+        readers={"R1": f"rdm6300://{device.url}"},
+        keepalive_s=0.1,
+        zenoh={"connect": [zenoh_endpoint]},
+    )
+    with open_session(connect=[zenoh_endpoint]) as session:
+        subscriber = session.declare_subscriber("lab/test/objects/cart/*", on_sample)
+        time.sleep(0.2)
+        agent = threading.Thread(target=run_object_agent, args=(deployment, options, stop), daemon=True)
+        agent.start()
+        try:
+            assert wait_for(lambda: any(isinstance(m, Pose) and "R1" in m.readers for m in list(log)))
+
+            device.stop()
+            assert wait_for(lambda: after(ReaderDown, "R1") is not None)
+            down_at = after(ReaderDown, "R1")
+            assert down_at is not None
+            assert wait_for(lambda: len(poses_since(down_at)) >= 3), "poses go on from the other three readers"
+            assert all(p.readers == ("R2", "R3", "R4") for p in poses_since(down_at)[:3])
+
+            device.start()
+            assert wait_for(lambda: after(ReaderUp, "R1") is not None)
+            up_at = after(ReaderUp, "R1")
+            assert up_at is not None and up_at > down_at
+            assert wait_for(lambda: any("R1" in p.readers for p in poses_since(up_at)))
+        finally:
+            stop.set()
+            agent.join(10)
+            subscriber.undeclare()
+    assert not agent.is_alive()
+    with lock:
+        seqs = [m.seq for m in log]
+        down = next(m for m in log if isinstance(m, ReaderDown))
+    assert seqs == sorted(seqs)
+    assert device.url in down.reason, down.reason

@@ -1,0 +1,197 @@
+"""The shared Zenoh session layer against a real in-process router."""
+
+from __future__ import annotations
+
+import json
+import threading
+import time
+
+import pytest
+import zenoh
+
+from roomsense.agents.router import open_router
+from roomsense.agents.session import (
+    AgentRuntime,
+    SampleWorker,
+    SessionError,
+    decode_sample,
+    open_session,
+    parse_selector_params,
+    put_message,
+    reply_json,
+    router_config,
+    stamp,
+    zenoh_config,
+)
+from roomsense.protocol.deployment import parse_deployment
+from roomsense.protocol.errors import DecodeError
+from roomsense.protocol.messages import ObjectEvent, ObjectLifted, Pose
+
+from ..conftest import free_port
+
+DEPLOYMENT_TOML = """
+site = "lab"
+room = "r1"
+[zenoh]
+connect = ["tcp/127.0.0.1:1"]
+router_listen = ["tcp/127.0.0.1:2"]
+[zenoh.auth]
+user = "alice"
+password = "secret"
+"""
+
+
+def wait_for(predicate, timeout: float = 5.0) -> bool:
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        if predicate():
+            return True
+        time.sleep(0.01)
+    return predicate()
+
+
+def pose(seq: int = 1) -> Pose:
+    return Pose(
+        object="stand",
+        seq=seq,
+        time=1.0,
+        x=10.0,
+        y=20.0,
+        heading=90.0,
+        sigma_xy=1.0,
+        sigma_heading=2.0,
+        readers=("R1", "R2"),
+        estimator="rigid",
+    )
+
+
+def test_config_follows_deployment_and_overrides_win() -> None:
+    deployment = parse_deployment(DEPLOYMENT_TOML)
+    conf = zenoh_config(deployment)
+    assert json.loads(conf.get_json("connect/endpoints")) == ["tcp/127.0.0.1:1"]
+    assert json.loads(conf.get_json("mode")) == "client"
+    assert json.loads(conf.get_json("scouting/multicast/enabled")) is False
+    assert json.loads(conf.get_json("transport/auth/usrpwd/user")) == "alice"
+    conf = zenoh_config(deployment, mode="peer", connect=["tcp/127.0.0.1:3"], listen=["tcp/127.0.0.1:4"])
+    assert json.loads(conf.get_json("mode")) == "peer"
+    assert json.loads(conf.get_json("connect/endpoints")) == ["tcp/127.0.0.1:3"]
+    assert json.loads(conf.get_json("listen/endpoints")) == ["tcp/127.0.0.1:4"]
+    router = router_config(deployment)
+    assert json.loads(router.get_json("mode")) == "router"
+    assert json.loads(router.get_json("listen/endpoints")) == ["tcp/127.0.0.1:2"]
+    assert json.loads(router.get_json("connect/endpoints")) == []
+
+
+def test_config_file_is_the_base(tmp_path) -> None:
+    file = tmp_path / "zenoh.json5"
+    file.write_text('{ mode: "peer", scouting: { multicast: { enabled: false } } }')
+    conf = zenoh_config(config_file=str(file), connect=["tcp/127.0.0.1:9"])
+    assert json.loads(conf.get_json("mode")) == "peer"
+    assert json.loads(conf.get_json("connect/endpoints")) == ["tcp/127.0.0.1:9"]
+    with pytest.raises(SessionError, match=r"missing\.json5"):
+        zenoh_config(config_file=str(tmp_path / "missing.json5"))
+
+
+def test_put_message_sets_encoding_and_timestamp(zenoh_endpoint: str) -> None:
+    received: list[zenoh.Sample] = []
+    with open_session(connect=[zenoh_endpoint]) as sub_session, open_session(connect=[zenoh_endpoint]) as pub_session:
+        subscriber = sub_session.declare_subscriber("lab/r1/objects/*/pose", received.append)
+        time.sleep(0.2)
+        unix, hlc, timestamp = stamp(pub_session)
+        assert abs(unix - time.time()) < 60
+        assert hlc == str(timestamp) and "/" in hlc
+        put_message(pub_session, "lab/r1/objects/stand/pose", pose(), timestamp=timestamp)
+        publisher = pub_session.declare_publisher("lab/r1/objects/stand/pose")
+        put_message(publisher, "", pose(2))
+        assert wait_for(lambda: len(received) == 2)
+        publisher.undeclare()
+        subscriber.undeclare()
+    first, second = received
+    assert str(first.encoding) == "application/json;roomsense/pose"
+    assert str(first.timestamp) == hlc
+    assert json.loads(first.payload.to_bytes())["type"] == "pose"
+    assert decode_sample(second, Pose).seq == 2
+
+
+def test_decode_sample_names_the_key(zenoh_endpoint: str) -> None:
+    received: list[zenoh.Sample] = []
+    with open_session(connect=[zenoh_endpoint]) as session:
+        subscriber = session.declare_subscriber("lab/r1/**", received.append)
+        time.sleep(0.1)
+        session.put("lab/r1/objects/x/events", b'{"type": "object-lifted", "object": "x", "seq": "one", "time": 1}')
+        assert wait_for(lambda: received)
+        subscriber.undeclare()
+    with pytest.raises(DecodeError, match=r"lab/r1/objects/x/events.*\$\.seq"):
+        decode_sample(received[0], ObjectEvent)
+
+
+def test_sample_worker_moves_work_off_the_callback_and_survives_errors() -> None:
+    handled: list[int] = []
+
+    def handler(item: int) -> None:
+        if item == 3:
+            raise ValueError("bad item")
+        handled.append(item)
+
+    with SampleWorker(handler, maxsize=100) as worker:
+        for item in range(6):
+            worker(item)
+        assert worker.drain()
+    assert handled == [0, 1, 2, 4, 5]
+    assert worker.errors == 1
+
+
+def test_sample_worker_drops_and_counts_when_full() -> None:
+    gate = threading.Event()
+    worker = SampleWorker(lambda _item: gate.wait(5), maxsize=2)
+    for item in range(10):
+        worker(item)
+    assert worker.dropped >= 7
+    gate.set()
+    assert worker.drain()
+    worker.close()
+    assert worker.handled + worker.dropped == 10
+
+
+def test_queryable_reply_json_and_selector_params(zenoh_endpoint: str) -> None:
+    seen: list[dict[str, str]] = []
+
+    def on_query(query: zenoh.Query) -> None:
+        seen.append(parse_selector_params(query))
+        reply_json(query, "lab/r1/context/objects", {"objects": ["stand"], "last": pose()})
+
+    with open_session(connect=[zenoh_endpoint]) as serving, open_session(connect=[zenoh_endpoint]) as asking:
+        queryable = serving.declare_queryable("lab/r1/context/**", on_query)
+        time.sleep(0.2)
+        replies = list(asking.get("lab/r1/context/objects?since=4;_time=[now(-1h)..]", timeout=5))
+        queryable.undeclare()
+    assert seen == [{"since": "4", "_time": "[now(-1h)..]"}]
+    assert len(replies) == 1 and replies[0].ok is not None
+    body = json.loads(replies[0].ok.payload.to_bytes())
+    assert str(replies[0].ok.encoding) == "application/json"
+    assert body["objects"] == ["stand"] and body["last"]["type"] == "pose"
+    assert parse_selector_params("a/b?x=1;y=2") == {"x": "1", "y": "2"}
+
+
+def test_agent_runtime_declares_liveliness(zenoh_endpoint: str) -> None:
+    deployment = parse_deployment('site = "lab"\nroom = "r1"\n')
+    with open_session(connect=[zenoh_endpoint]) as watcher:
+        with AgentRuntime(deployment, "object", "stand", connect=[zenoh_endpoint]) as runtime:
+            assert runtime.token_key == "lab/r1/agents/object/stand"
+            assert wait_for(lambda: len(list(watcher.liveliness().get("lab/r1/agents/**", timeout=2))) == 1)
+            put_message(runtime.session, "lab/r1/objects/stand/events", ObjectLifted(object="stand", seq=1, time=0))
+        assert wait_for(lambda: not list(watcher.liveliness().get("lab/r1/agents/**", timeout=2)))
+
+
+def test_user_password_from_the_deployment(tmp_path) -> None:
+    (tmp_path / "users.txt").write_text("alice:secret\n")
+    endpoint = f"tcp/127.0.0.1:{free_port()}"
+    room = f'site = "lab"\nroom = "r1"\n[zenoh]\nconnect = ["{endpoint}"]\nrouter_listen = ["{endpoint}"]\n'
+    router_side = parse_deployment(room + '[zenoh.auth]\ndictionary_file = "users.txt"\n', root=str(tmp_path))
+    good = parse_deployment(room + '[zenoh.auth]\nuser = "alice"\npassword = "secret"\n')
+    bad = parse_deployment(room + '[zenoh.auth]\nuser = "alice"\npassword = "guess"\n')
+    with open_router(router_side):
+        with open_session(good) as session:
+            assert str(session.zid())
+        with pytest.raises(SessionError, match="cannot open zenoh session"):
+            open_session(bad)

@@ -1,0 +1,79 @@
+"""``roomsense agent context`` as a process: Zenoh queries and KQML on the port given with --kqml."""
+
+from __future__ import annotations
+
+import asyncio
+import signal
+import subprocess
+import sys
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any
+
+import pytest
+
+from roomsense.agents.cli import build_parser
+from roomsense.agents.cli.agent_context import parse_host_port
+from roomsense.agents.errors import UsageError
+from roomsense.kqml.client import KqmlClient
+from roomsense.kqml.errors import TransportError
+
+
+def free_port() -> int:
+    import socket
+
+    with socket.socket() as sock:
+        sock.bind(("127.0.0.1", 0))
+        return sock.getsockname()[1]
+
+
+async def ask_when_up(port: int, pattern: str, timeout: float = 30.0) -> Any:
+    deadline = asyncio.get_running_loop().time() + timeout
+    while True:
+        try:
+            async with KqmlClient("127.0.0.1", port, name="cli-test", timeout=2.0) as kqml:
+                return await kqml.ask_all(pattern)
+        except (TransportError, OSError):
+            if asyncio.get_running_loop().time() > deadline:
+                raise
+            await asyncio.sleep(0.1)
+
+
+def test_context_agent_process_serves_kqml(tmp_path: Path, deployment_dir: Path, scripted: Callable[..., Any]) -> None:
+    scripted("a").place(100.0, 100.0, heading=45.0)
+    port = free_port()
+    log = tmp_path / "context.log"
+    command = [
+        sys.executable,
+        "-m",
+        "roomsense.agents",
+        "agent",
+        "context",
+        "-d",
+        str(deployment_dir),
+        "--kqml",
+        f"127.0.0.1:{port}",
+    ]
+    process = subprocess.Popen(command, stdout=log.open("ab"), stderr=subprocess.STDOUT)
+    try:
+        poses = asyncio.run(ask_when_up(port, "(pose ?o ?x ?y ?h)"))
+        assert poses == [("pose", "a", 100.0, 100.0, 45.0)]
+        zones = asyncio.run(ask_when_up(port, "(in-zone ?o ?z)"))
+        assert zones == [("in-zone", "a", "stage")]
+        process.send_signal(signal.SIGTERM)
+        assert process.wait(timeout=15.0) == 0, log.read_text()
+    finally:
+        if process.poll() is None:
+            process.kill()
+            process.wait()
+
+
+def test_command_line_checks() -> None:
+    assert parse_host_port("127.0.0.1:6200") == ("127.0.0.1", 6200)
+    assert parse_host_port("[::1]:7000") == ("[::1]", 7000)
+    with pytest.raises(UsageError, match="HOST:PORT"):
+        parse_host_port("6200")
+    args = build_parser().parse_args(["agent", "history", "--db", "sqlite:///x.sqlite3", "--no-backfill"])
+    assert args.db == "sqlite:///x.sqlite3" and args.no_backfill
+    with pytest.raises(SystemExit):
+        build_parser().parse_args(["agent", "context", "--kqml", "h:1", "--no-kqml"])

@@ -1,0 +1,121 @@
+"""Helpers for the floor tests: a small fast floor deployment and waiting for samples."""
+
+from __future__ import annotations
+
+import signal
+import subprocess
+import sys
+import threading
+import time
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any
+
+from roomsense.agents.session import decode_sample
+from roomsense.protocol.deployment import Deployment, parse_deployment
+
+AMIRA, OMAR = "0A00B1C2D3", "0A00B1C2D4"
+
+FAST_FLOOR_TOML = """
+site = "school"
+room = "test"
+
+[zenoh]
+mode = "client"
+connect = ["{endpoint}"]
+
+[[floors]]
+id = "f1"
+tiles = 6
+columns = 3
+baud = 115200
+t_reader_ms = 20.0
+leave_after_cycles = 3
+students_db = "sqlite:///{db}"
+sim = {{ seed = 5, error_rate = {error_rate}, pc_overhead_ms = 0.0 }}
+
+[[floors.masters]]
+id = "m1"
+spec = "sim-master://"
+tiles = [1, 2, 3, 4, 5, 6]
+baud = 115200
+
+[[floors.students]]
+id = "amira"
+name = "Amira"
+class = "3A"
+tags = ["{amira}"]
+
+[[floors.students]]
+id = "omar"
+name = "Omar"
+class = "3B"
+tags = ["{omar}"]
+"""
+
+
+def fast_floor(endpoint: str, db: str, *, error_rate: float = 0.1108) -> Deployment:
+    """A 6-tile floor at 115200 baud with a 20 ms reader: cycles of ~15 ms, the paper's 11 % errors."""
+    text = FAST_FLOOR_TOML.format(endpoint=endpoint, db=db, error_rate=error_rate, amira=AMIRA, omar=OMAR)
+    return parse_deployment(text)
+
+
+class Collector:
+    """A plain Zenoh subscriber callback that decodes samples into a list (keeping keys and encodings)."""
+
+    def __init__(self, kind: Any) -> None:
+        self.kind = kind
+        self.items: list[Any] = []
+        self.keys: list[str] = []
+        self.encodings: list[str] = []
+        self._lock = threading.Lock()
+
+    def __call__(self, sample: Any) -> None:
+        item = decode_sample(sample, self.kind)
+        with self._lock:
+            self.items.append(item)
+            self.keys.append(str(sample.key_expr))
+            self.encodings.append(str(sample.encoding))
+
+    def snapshot(self) -> list[Any]:
+        with self._lock:
+            return list(self.items)
+
+
+def wait_for(predicate: Callable[[], bool], timeout: float = 10.0, what: str = "condition") -> None:
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        if predicate():
+            return
+        time.sleep(0.01)
+    raise AssertionError(f"timed out after {timeout} s waiting for {what}")
+
+
+def write_fast_floor(folder: Path, endpoint: str, *, error_rate: float = 0.1108) -> Path:
+    """:func:`fast_floor` as a deployment folder on disk, for agents run as real processes."""
+    folder.mkdir(parents=True, exist_ok=True)
+    db = folder / "students.sqlite3"
+    text = FAST_FLOOR_TOML.format(endpoint=endpoint, db=db, error_rate=error_rate, amira=AMIRA, omar=OMAR)
+    (folder / "deployment.toml").write_text(text)
+    return folder
+
+
+def roomsense_process(*args: str) -> subprocess.Popen[str]:
+    """``roomsense ARGS`` as a child process (its own interpreter), stdout piped as text."""
+    return subprocess.Popen(
+        [sys.executable, "-m", "roomsense.agents", *args],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
+
+
+def stop_process(process: subprocess.Popen[str], timeout: float = 10.0) -> int:
+    if process.poll() is None:
+        process.send_signal(signal.SIGINT)
+        try:
+            process.wait(timeout)
+        except subprocess.TimeoutExpired:
+            process.kill()
+            process.wait(timeout)
+    return process.returncode

@@ -1,0 +1,172 @@
+"""The history store over a real Zenoh router: storing every stream, queries from a plain client, backfill, garbage."""
+
+from __future__ import annotations
+
+import json
+import time
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any
+
+import msgspec
+import zenoh
+
+from roomsense.agents.context.agent import ContextAgent
+from roomsense.agents.history.agent import HistoryAgent
+from roomsense.agents.history.sqlite_backend import SqliteBackend
+from roomsense.agents.session import put_message, stamp
+from roomsense.protocol.deployment import Deployment
+from roomsense.protocol.messages import ObjectMoved, PlayerEntered, Pose
+
+
+def get_json(session: zenoh.Session, selector: str) -> Any:
+    replies = list(session.get(selector, timeout=5.0))
+    assert len(replies) == 1, selector
+    reply = replies[0]
+    if reply.ok is None:
+        return {"error-reply": json.loads(reply.err.payload.to_bytes())}
+    return json.loads(reply.ok.payload.to_bytes())
+
+
+def open_store(tmp_path: Path) -> SqliteBackend:
+    return SqliteBackend(f"sqlite:///{tmp_path}/history.sqlite3")
+
+
+def test_every_stream_is_stored_and_queryable(
+    tmp_path: Path,
+    deployment: Deployment,
+    sessions: Callable[[], zenoh.Session],
+    scripted: Callable[..., Any],
+    wait: Any,
+) -> None:
+    keys = deployment.keys
+    client = sessions()
+    backend = open_store(tmp_path)
+    with HistoryAgent(deployment, sessions(), backend), ContextAgent(deployment, sessions()):
+        a = scripted("a")
+        started = time.time()
+        for i in range(20):
+            a.place(300.0 - 10 * i, 100.0, heading=float(i))  # walks into the stage (x <= 198)
+        put_message(
+            client, keys.floor_events("f1"), PlayerEntered(object="ada", seq=1, time=1.0, floor="f1", tile=3, tag="T")
+        )
+        wait(lambda: backend.counts()["events"] >= 4, what="events stored")
+        wait(lambda: get_json(client, f"{keys.prefix}/history/objects/a/events?type=zone-entered"), what="zone event")
+
+        published = [m.seq for m in a.agent.ring.snapshot(-1)["messages"]]
+        wait(lambda: backend.seqs("a") == published, what="every seq of a")
+        trajectory = get_json(client, f"{keys.prefix}/history/objects/a/trajectory?_time=[now(-1h)..]")
+        assert trajectory["count"] == 20 and trajectory["rows"][0][1] == 300.0
+        columns = get_json(client, f"{keys.prefix}/history/objects/a/trajectory?from={started - 1};format=columns")
+        assert columns["x"] == [300.0 - 10 * i for i in range(20)]
+        middle = trajectory["rows"][10][0]
+        at = get_json(client, f"{keys.prefix}/history/objects/a/at?t={middle}")
+        assert at["pose"]["x"] == 200.0
+        events = get_json(client, f"{keys.prefix}/history/objects/a/events?from={started - 1}")
+        assert {e["type"] for e in events} >= {"object-appeared", "zone-entered"}
+        visitors = get_json(client, f"{keys.prefix}/history/zones/stage/objects?_time=[now(-1h)..]")
+        assert list(visitors["objects"]) == ["a"] and visitors["objects"]["a"]["seconds"] >= 0
+        spent = get_json(client, f"{keys.prefix}/history/objects/a/zones?_time=[now(-1h)..]")
+        assert list(spent["zones"]) == ["stage"]
+        floor_events = get_json(client, f"{keys.prefix}/history/objects/ada/events?stream=floor")
+        assert [e["tile"] for e in floor_events] == [3]
+        stats = get_json(client, f"{keys.prefix}/history/stats")
+        assert stats["poses"] == 20 and stats["garbage"] == {} and stats["lost"] == 0
+        bad = get_json(client, f"{keys.prefix}/history/objects/a/trajectory?_time=[yesterday..]")
+        assert "not a time" in bad["error-reply"]["error"]
+    backend.close()
+
+
+def test_duplicates_and_garbage_are_counted(
+    tmp_path: Path, deployment: Deployment, sessions: Callable[[], zenoh.Session], wait: Any
+) -> None:
+    keys = deployment.keys
+    publisher = sessions()
+    backend = open_store(tmp_path)
+    with HistoryAgent(deployment, sessions(), backend, backfill=False) as store:
+        now, hlc, _ = stamp(publisher)
+        pose = Pose(
+            object="p",
+            seq=1,
+            time=now,
+            x=1.0,
+            y=2.0,
+            heading=None,
+            sigma_xy=1.0,
+            sigma_heading=None,
+            readers=("R1",),
+            estimator="rigid",
+            hlc=hlc,
+        )
+        for _ in range(3):
+            put_message(publisher, keys.object_pose("p"), pose)
+        put_message(publisher, keys.object_events("p"), ObjectMoved(object="p", seq=2, time=now, pose=pose))
+        publisher.put(keys.object_pose("p"), b"\xff\xfe garbage")
+        publisher.put(keys.object_events("p"), b'{"type": "object-moved", "object": "p"}')
+        publisher.put(keys.context_events(), b'{"type": "zone-entered", "object": "p", "seq": 1, "time": 1, "zone": 3}')
+        wait(lambda: store.garbage.total == 3 and store.inserted + store.duplicates == 4, what="samples handled")
+        assert store.inserted == 2 and store.duplicates == 2
+        assert backend.seqs("p") == [1, 2]
+        reasons = store.stats()["garbage"]
+        assert reasons == {"undecodable payload": 3}
+        key, reason = store.garbage.last or ("", "")
+        assert key.startswith(keys.prefix) and reason.startswith("undecodable payload: bad json payload for")
+    backend.close()
+
+
+def test_backfill_on_start_and_after_a_gap(
+    tmp_path: Path,
+    deployment: Deployment,
+    sessions: Callable[[], zenoh.Session],
+    scripted: Callable[..., Any],
+    wait: Any,
+) -> None:
+    a = scripted("a")
+    for i in range(30):  # before the store runs: only the ring has these
+        a.place(float(i), 10.0)
+    backend = open_store(tmp_path)
+    with HistoryAgent(deployment, sessions(), backend, backfill_delay_s=0.05) as store:
+        assert store.backfill_live_objects() == ["a"]
+        expected = [m.seq for m in a.agent.ring.snapshot(-1)["messages"]]
+        wait(lambda: backend.seqs("a") == expected, what="the ring backfilled on start")
+        # a message the store never sees on the wire: it is only in the object's ring
+        now, hlc, _ = stamp(a.session)
+        missed = msgspec.structs.replace(a.agent.ring.latest_pose, seq=a.agent._next_seq(), time=now, hlc=hlc)
+        a.agent.ring.append(missed)
+        a.place(500.0, 10.0)  # the next one arrives and shows the gap
+        expected = [m.seq for m in a.agent.ring.snapshot(-1)["messages"]]
+        wait(lambda: backend.seqs("a") == expected, what="the gap filled from the ring")
+        assert store.backfill_requests >= 2 and store.lost == 0
+    backend.close()
+
+
+def test_lost_messages_and_agent_restarts_are_told_apart(
+    tmp_path: Path,
+    deployment: Deployment,
+    sessions: Callable[[], zenoh.Session],
+    scripted: Callable[..., Any],
+    wait: Any,
+) -> None:
+    backend = open_store(tmp_path)
+    with HistoryAgent(deployment, sessions(), backend, backfill_delay_s=0.05) as store:
+        small = scripted("small", ring_size=4)
+        small.place(1.0, 1.0)
+        wait(lambda: backend.seqs("small"), what="the first message")
+        for _ in range(10):  # ten messages the store never sees; the ring keeps the last four
+            now, hlc, _ = stamp(small.session)
+            lost = msgspec.structs.replace(small.agent.ring.latest_pose, seq=small.agent._next_seq(), time=now, hlc=hlc)
+            small.agent.ring.append(lost)
+        small.place(2.0, 1.0)
+        wait(lambda: store.lost > 0, what="lost messages counted")
+        assert store.restarts == 0
+
+        first = scripted("again", seq_base=1_000)
+        first.place(1.0, 1.0)
+        wait(lambda: backend.seqs("again"), what="the first run's message")
+        first.close()
+        second = scripted("again", seq_base=1_000 + 60_000)  # restarted a minute later
+        second.place(1.0, 2.0)
+        wait(lambda: store.restarts == 1, what="the restart recognised")
+        wait(lambda: len(backend.seqs("again")) >= 3, what="the second run stored")
+        assert store.lost == 7  # the small ring's loss only (ten missed, three of them still in the ring)
+    backend.close()

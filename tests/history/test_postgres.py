@@ -1,0 +1,82 @@
+"""The PostgreSQL backend against a real server (``ROOMSENSE_POSTGRES_URL``), in a throw-away schema.
+
+Skipped, with the reason, when psycopg is not installed or no server is reachable.
+"""
+
+from __future__ import annotations
+
+import os
+import uuid
+from collections.abc import Iterator
+from typing import Any
+
+import msgspec
+import pytest
+
+from roomsense.agents.history.errors import BackendUnavailable
+from roomsense.agents.history.queries import HistoryQueries
+from roomsense.agents.history.records import event_row, pose_row
+from roomsense.protocol import codec
+from roomsense.protocol.messages import Pose, ZoneEntered, ZoneLeft
+
+psycopg = pytest.importorskip("psycopg", reason="psycopg is not installed (pip install 'roomsense[postgres]')")
+pytestmark = pytest.mark.postgres
+
+URL = os.environ.get("ROOMSENSE_POSTGRES_URL", "postgresql://postgres@127.0.0.1:5432/postgres")
+
+
+@pytest.fixture
+def backend() -> Iterator[Any]:
+    from roomsense.agents.history.postgres_backend import PostgresBackend
+
+    schema = f"roomsense_test_{uuid.uuid4().hex[:12]}"
+    try:
+        with psycopg.connect(URL, autocommit=True, connect_timeout=3) as admin:
+            admin.execute(f"CREATE SCHEMA {schema}")
+    except psycopg.OperationalError as exc:
+        pytest.skip(f"no PostgreSQL server reachable at {URL} (set ROOMSENSE_POSTGRES_URL): {exc}")
+    separator = "&" if "?" in URL else "?"
+    try:
+        store = PostgresBackend(f"{URL}{separator}options=-csearch_path%3D{schema}")
+    except BackendUnavailable as exc:
+        pytest.skip(str(exc))
+    yield store
+    store.close()
+    with psycopg.connect(URL, autocommit=True) as admin:
+        admin.execute(f"DROP SCHEMA {schema} CASCADE")
+
+
+def pose(seq: int, t: float) -> Pose:
+    return Pose(
+        object="a",
+        seq=seq,
+        time=t,
+        x=float(seq),
+        y=0.0,
+        heading=None,
+        sigma_xy=1.0,
+        sigma_heading=None,
+        readers=("R1",),
+        estimator="rigid",
+    )
+
+
+def test_idempotent_writes_and_queries(backend: Any) -> None:
+    poses = [pose(seq, 100.0 + seq) for seq in range(50)]
+    rows = [pose_row(p, codec.encode(p), p.time) for p in poses]
+    zone_events = [
+        ZoneEntered(object="a", seq=1, time=110.0, zone="stage"),
+        ZoneLeft(object="a", seq=2, time=130.0, zone="stage"),
+    ]
+    rows += [event_row("context", "context", e, codec.encode(e), e.time) for e in zone_events]
+    assert backend.write(rows) == 52
+    assert backend.write(rows[:10]) == 0
+    assert backend.seqs("a") == list(range(50))
+    assert backend.last_seqs() == {"a": 49}
+    queries = HistoryQueries(backend)
+    trajectory = msgspec.json.decode(queries.answer(["objects", "a", "trajectory"], {"_time": "[110..119]"}))
+    assert trajectory["count"] == 10 and trajectory["rows"][0][:3] == [110.0, 10.0, 0.0]
+    at = msgspec.json.decode(queries.answer(["objects", "a", "at"], {"t": "125.5"}))
+    assert at["pose"]["seq"] == 25
+    spent = msgspec.json.decode(queries.answer(["objects", "a", "zones"], {"from": "0", "to": "200"}, now=1e9))
+    assert spent["zones"]["stage"]["seconds"] == pytest.approx(20.0)
