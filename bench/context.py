@@ -10,6 +10,8 @@ Run by hand: ``.venv/bin/python bench/context.py [--objects 200] [--poses 300000
 * ``state only``: the same poses decoded and applied in a loop, no Zenoh, for the ratio.
 * ``rebuild``: objects' agents (real ObjectAgent, state queryables and tokens)
   are up; a new context agent is created and rebuilds its state; median of runs.
+* ``kill -9``: the context agent runs as a process; it is killed with SIGKILL
+  and spawned again; the time until ``context/objects`` is complete, nobody moving.
 
 Figures are medians of ``--runs`` runs; the machine is shared, so compare the ratios.
 """
@@ -131,7 +133,9 @@ def bench_ingest(endpoint: str, objects: int, count: int) -> tuple[float, int, i
     return seen / max(last - first, 1e-9), seen, events
 
 
-def bench_state_only(objects: int, count: int, endpoint: str, hall_cm: float = HALL_CM) -> float:
+def bench_state_only(
+    objects: int, count: int, endpoint: str, hall_cm: float = HALL_CM, *, facing: bool = True
+) -> float:
     deployment = parse_deployment(deployment_text(endpoint))
     payloads = [codec.encode(p) for p in make_poses(objects, count, hall_cm=hall_cm)]
     state = ContextState.for_deployment(deployment)
@@ -141,10 +145,30 @@ def bench_state_only(objects: int, count: int, endpoint: str, hall_cm: float = H
     for payload in payloads:
         state.update_pose(decoder.decode(payload))
         now = time.perf_counter()
-        if now - tick >= 0.05:
+        if facing and now - tick >= 0.05:
             state.evaluate_facing()
             tick = now
     return count / (time.perf_counter() - started)
+
+
+def bench_facing_per_object(objects: int, hall_cm: float, endpoint: str, runs: int) -> float:
+    """Microseconds of one facing evaluation per moved object, every object moved."""
+    deployment = parse_deployment(deployment_text(endpoint))
+    poses = make_poses(objects, objects * 2, hall_cm=hall_cm)
+    state = ContextState.for_deployment(deployment)
+    for pose in poses[:objects]:
+        state.update_pose(pose)
+    state.evaluate_facing()
+    samples = []
+    for run in range(runs):
+        for pose in poses[objects:]:
+            state.update_pose(
+                msgspec.structs.replace(pose, seq=pose.seq + 10 * objects * (run + 1), time=pose.time + run)
+            )
+        started = time.perf_counter()
+        state.evaluate_facing()
+        samples.append((time.perf_counter() - started) / objects * 1e6)
+    return statistics.median(samples)
 
 
 def bench_rebuild(endpoint: str, objects: int) -> float:
@@ -184,6 +208,68 @@ def bench_rebuild(endpoint: str, objects: int) -> float:
     return elapsed
 
 
+def bench_kill_restart(endpoint: str, objects: int, runs: int) -> list[float]:
+    """Seconds from spawning a context agent process (after a kill -9 of the previous one) to a complete state."""
+    import json
+    import signal
+    import subprocess
+    import tempfile
+
+    text = deployment_text(endpoint)
+    deployment = parse_deployment(text)
+    with tempfile.TemporaryDirectory() as folder, open_session(deployment) as session:
+        (Path(folder) / "deployment.toml").write_text(text)
+        agents = []
+        for i in range(objects):
+            obj = ObjectConfig(id=f"k{i}", a=40.0, b=40.0, readers=(ReaderConfig(id="R1", offset=(0.0, 0.0)),))
+            pose = Pose(
+                object=obj.id,
+                seq=0,
+                time=0.0,
+                x=100.0 + 37.0 * i,
+                y=100.0 + 11.0 * i,
+                heading=0.0,
+                sigma_xy=2.0,
+                sigma_heading=1.0,
+                readers=("R1",),
+                estimator="rigid",
+            )
+            agent = ObjectAgent(
+                session, deployment.keys, obj, deployment.agent, lambda _s, p=pose: p, keepalive_s=3600.0
+            )
+            now, _, timestamp = stamp(session)
+            agent.process(Scan(object=obj.id, seq=1, time=now, reads=(TagRead("R1", now),)), timestamp)
+            agents.append(agent)
+        command = [sys.executable, "-m", "roomsense.agents", "agent", "context", "-d", folder, "--no-kqml"]
+
+        def complete() -> bool:
+            for reply in session.get("bench/hall/context/objects", timeout=1.0):
+                if reply.ok is not None:
+                    views = json.loads(reply.ok.payload.to_bytes())
+                    return len(views) == objects and all(v["pose"] and v["alive"] for v in views)
+            return False
+
+        times = []
+        process = subprocess.Popen(command, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+        try:
+            for _ in range(runs):
+                while not complete():
+                    time.sleep(0.01)
+                process.send_signal(signal.SIGKILL)
+                process.wait()
+                started = time.perf_counter()
+                process = subprocess.Popen(command, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+                while not complete():
+                    time.sleep(0.01)
+                times.append(time.perf_counter() - started)
+        finally:
+            process.send_signal(signal.SIGTERM)
+            process.wait(15)
+            for agent in agents:
+                agent.close()
+    return times
+
+
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--objects", type=int, default=200)
@@ -200,8 +286,11 @@ def main() -> int:
         state_only = [bench_state_only(args.objects, args.poses // 3, endpoint) for _ in range(args.runs)]
         rebuilds = [bench_rebuild(endpoint, args.rebuild_objects) for _ in range(args.runs)]
         # same density (one object per 8 m²), 20x the objects: the per-update cost should not grow
-        small = [bench_state_only(100, 60_000, endpoint, hall_cm=2828.0) for _ in range(args.runs)]
-        large = [bench_state_only(2000, 60_000, endpoint, hall_cm=12649.0) for _ in range(args.runs)]
+        small = [bench_state_only(100, 60_000, endpoint, 2828.0, facing=False) for _ in range(args.runs)]
+        facing_small = bench_facing_per_object(100, 2828.0, endpoint, args.runs)
+        facing_large = bench_facing_per_object(2000, 12649.0, endpoint, args.runs)
+        restarts = bench_kill_restart(endpoint, args.rebuild_objects, args.runs)
+        large = [bench_state_only(2000, 60_000, endpoint, 12649.0, facing=False) for _ in range(args.runs)]
     rate = statistics.median(r for r, _, _ in ingest)
     alone = statistics.median(state_only)
     print(f"objects {args.objects}, zones 20, poses per run {args.poses}, runs {args.runs} (medians)")
@@ -213,8 +302,16 @@ def main() -> int:
     print(f"rebuild of {args.rebuild_objects} objects (new agent, tokens + state get): {rebuild_ms:.0f} ms")
     small_rate, large_rate = statistics.median(small), statistics.median(large)
     print(
-        f"state only, 100 vs 2000 objects at equal density: {small_rate:,.0f} vs {large_rate:,.0f} poses/s"
-        f" (ratio {large_rate / small_rate:.2f})"
+        f"zones + proximity only, 100 vs 2000 objects at equal density: {small_rate:,.0f} vs {large_rate:,.0f}"
+        f" poses/s (ratio {large_rate / small_rate:.2f})"
+    )
+    print(
+        f"facing per moved object, 100 vs 2000 objects at equal density: {facing_small:.1f} vs {facing_large:.1f} µs"
+        f" (ratio {facing_large / facing_small:.2f})"
+    )
+    print(
+        f"kill -9 + restart of the context agent process, {args.rebuild_objects} objects, none moving:"
+        f" state complete {statistics.median(restarts):.2f} s after the spawn (interpreter start included)"
     )
     print(f"target ≥ 50,000 poses/s: {'met' if rate >= 50_000 else 'NOT met'}")
     return 0

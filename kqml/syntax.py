@@ -511,7 +511,7 @@ class Parser:
         """
         n = len(buf)
         limit = self.max_message_bytes
-        budget = 512
+        budget = 256
         while pos < n:
             end = min(n, pos + limit)
             special = _SPECIAL.search(buf, pos, end)

@@ -42,19 +42,6 @@ def connectable(endpoint: str) -> str:
     return f"{proto}/{host}:{port}"
 
 
-def available_options(path: tuple[str, ...]) -> set[str] | None:
-    """The option strings of the CLI command at ``path``, or ``None`` when there is no such command."""
-    from . import build_parser
-
-    parser: argparse.ArgumentParser = build_parser()
-    for word in path:
-        subparsers = [a for a in parser._actions if isinstance(a, argparse._SubParsersAction)]
-        if not subparsers or word not in subparsers[0].choices:
-            return None
-        parser = subparsers[0].choices[word]
-    return set(parser._option_string_actions)
-
-
 def child_commands(
     deployment: Deployment,
     deployment_path: str,
@@ -64,24 +51,29 @@ def child_commands(
     db: str | None,
     verbose: int,
 ) -> list[tuple[str, list[str]]]:
-    """``(name, roomsense args)`` of every child agent, in start order (those whose commands exist)."""
+    """``(name, roomsense args)`` of every child agent, in start order.
+
+    The context agent (with the KQML server) and the history store first, then one
+    agent per mobile object, per floor, and the location server with its terminals
+    when the deployment has tag grids.
+    """
     base = ["--deployment", deployment_path]
     for endpoint in connect:
         base += ["--connect", endpoint]
     loud = ["-v"] * max(verbose, 1)
-    children: list[tuple[str, list[str]]] = []
-    context = available_options(("agent", "context"))
-    if context is not None:
-        extra: list[str] = []
-        if kqml_port is not None and "--kqml" in context:
-            extra = ["--kqml", f"{deployment.kqml.host}:{kqml_port}"]
-        children.append(("context", [*loud, "agent", "context", *base, *extra]))
-    history = available_options(("agent", "history"))
-    if history is not None:
-        extra = ["--db", db] if db and "--db" in history else []
-        children.append(("history", [*loud, "agent", "history", *base, *extra]))
+    kqml = ["--kqml", f"{deployment.kqml.host}:{kqml_port}"] if kqml_port is not None else []
+    children: list[tuple[str, list[str]]] = [
+        ("context", [*loud, "agent", "context", *base, *kqml]),
+        ("history", [*loud, "agent", "history", *base, *(["--db", db] if db else [])]),
+    ]
     for obj in deployment.objects:
         children.append((f"object-{obj.id}", [*loud, "agent", "object", *base, "--id", obj.id]))
+    for floor in deployment.floors:
+        children.append((f"floor-{floor.id}", [*loud, "agent", "floor", *base, "--floor", floor.id]))
+    if deployment.tag_grids:
+        children.append(("location", [*loud, "agent", "location", *base]))
+        if deployment.terminals:
+            children.append(("terminals", [*loud, "agent", "location", *base, "--terminal", "all"]))
     return children
 
 

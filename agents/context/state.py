@@ -1,9 +1,10 @@
 """The room's current context, kept from poses, object events, liveliness and floor events.
 
 Pure Python plus numpy, no I/O and no threads (the agent serialises access).
-Each ``update_*``/``apply_*`` call returns the derived
-:data:`~roomsense.protocol.messages.ContextEvent` values it caused, numbered by
-the state's own counter.
+:meth:`ContextState.update_pose`, :meth:`~ContextState.apply_object_event`,
+:meth:`~ContextState.set_token` and :meth:`~ContextState.evaluate_facing` return
+the derived :data:`~roomsense.protocol.messages.ContextEvent` values they caused,
+numbered by the state's own counter.
 
 Rules, with their hysteresis:
 
@@ -19,7 +20,8 @@ Rules, with their hysteresis:
   away; facing ends beyond ``facing_deg + facing_hysteresis_deg`` or
   ``facing_range_cm + proximity_hysteresis_cm``. Facing is evaluated for the
   objects that moved since the last :meth:`ContextState.evaluate_facing`, in
-  one vectorised pass, so a burst of poses costs one evaluation per object;
+  one vectorised pass over a numpy cell list (cells of the facing range), so a
+  burst of poses costs one evaluation per moved object and its neighbours;
 * liveness: an object whose liveliness token disappears is lost
   (``ObjectLost``); its zone, proximity and facing relations end with it.
 """

@@ -5,8 +5,9 @@ Sequence numbers are tracked per object across its pose and event streams
 the object's agent for what it still holds (``objects/<id>/state?since=<n>;kind=all``)
 and stores the replies like live samples; numbers the ring no longer holds
 are counted as lost. The same backfill runs on start for every live object
-agent and whenever an object agent's liveliness token appears, so a restart
-of either side loses nothing that the rings still hold.
+agent, whenever an object agent's liveliness token appears and when an object
+is first seen (its whole ring), so a restart of either side loses nothing that
+the rings still hold.
 """
 
 from __future__ import annotations

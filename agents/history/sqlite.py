@@ -75,6 +75,10 @@ def migrate(conn: sqlite3.Connection, migrations: Sequence[str]) -> int:
     for index in range(version, len(migrations)):
         try:
             conn.execute("BEGIN IMMEDIATE")
+            # Another process may have migrated while this one waited for the write lock.
+            if conn.execute("PRAGMA user_version").fetchone()[0] > index:
+                conn.execute("COMMIT")
+                continue
             for statement in _statements(migrations[index]):
                 conn.execute(statement)
             conn.execute(f"PRAGMA user_version={index + 1}")

@@ -80,3 +80,19 @@ def test_idempotent_writes_and_queries(backend: Any) -> None:
     assert at["pose"]["seq"] == 25
     spent = msgspec.json.decode(queries.answer(["objects", "a", "zones"], {"from": "0", "to": "200"}, now=1e9))
     assert spent["zones"]["stage"]["seconds"] == pytest.approx(20.0)
+
+
+def test_history_agent_on_postgres(backend: Any, deployment: Any, sessions: Any, scripted: Any, wait: Any) -> None:
+    from roomsense.agents.history.agent import HistoryAgent
+
+    client = sessions()
+    with HistoryAgent(deployment, sessions(), backend) as store:
+        walker = scripted("w")
+        for i in range(10):
+            walker.place(10.0 * i, 5.0)
+        expected = [m.seq for m in walker.agent.ring.snapshot(-1)["messages"]]
+        wait(lambda: backend.seqs("w") == expected, what="every seq of w in PostgreSQL")
+        replies = list(client.get(f"{deployment.keys.prefix}/history/objects/w/trajectory?_time=[now(-1h)..]"))
+        body = msgspec.json.decode(replies[0].ok.payload.to_bytes())
+        assert [row[1] for row in body["rows"]] == [10.0 * i for i in range(10)]
+        assert store.garbage.total == 0

@@ -286,3 +286,36 @@ def test_many_concurrent_connections_ask_and_subscribe(facilitator) -> None:
     results = run(everyone())
     assert all(answered == 20 for answered, _ in results)
     assert all(update == (("in-zone", "stand", "desk"), ("in-zone", "chair", "door")) for _, update in results)
+
+
+def test_verbs_keywords_and_names_ignore_case(facilitator) -> None:
+    async def scenario() -> None:
+        async with KqmlClient("127.0.0.1", facilitator.port, name="Shouter") as shouter:
+            reply = await shouter.request(
+                Performative.from_expr(loads("(ASK-ONE :RECEIVER CONTEXT-MANAGER :CONTENT (pose stand ?x ?y ?h))"))
+            )
+            assert reply.name == "tell" and reply.get("content") == ("pose", "stand", 42.75, 35.6, 90.0)
+            async with KqmlClient("127.0.0.1", facilitator.port, name="other") as other:
+                asked = asyncio.create_task(other.ask_one("(x ?y)", receiver="SHOUTER"))
+                question = await asyncio.wait_for(shouter.incoming.get(), 5)
+                await shouter.reply_to(question, "TELL", "(x 1)")
+                assert await asked == ("x", 1)
+
+    run(scenario())
+
+
+def test_client_keeps_the_newest_unsolicited_messages_when_its_inbox_overflows(facilitator) -> None:
+    async def scenario() -> None:
+        async with (
+            KqmlClient("127.0.0.1", facilitator.port, name="sink") as sink,
+            KqmlClient("127.0.0.1", facilitator.port, name="source") as source,
+        ):
+            sink.incoming = asyncio.Queue(maxsize=5)
+            for n in range(12):
+                await source.send(Performative("tell", [(":receiver", "sink"), (":content", ("n", n))]))
+            await source.request(Performative("ask-one", [(":content", ("pose", "stand", "?x", "?y", "?h"))]))
+            await sink.request(Performative("ask-one", [(":content", ("pose", "stand", "?x", "?y", "?h"))]))
+            kept = [sink.incoming.get_nowait().get("content")[1] for _ in range(5)]
+            assert kept == [7, 8, 9, 10, 11] and sink.incoming_dropped == 7
+
+    run(scenario())
