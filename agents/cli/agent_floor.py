@@ -10,16 +10,15 @@ from ..errors import UsageError
 from ..floor.agent import FloorAgent, find_floor
 from ..floor.registry import StudentRegistry, db_path
 from ..session import AgentRuntime, overrides_from_args
-from .command import Command, add_deployment_flag, add_zenoh_flags
+from .command import Command, add_deployment_flag, add_spec_overrides, add_zenoh_flags, parse_spec_overrides
 
 
 def _configure(parser: argparse.ArgumentParser) -> None:
     add_deployment_flag(parser)
     parser.add_argument("--floor", "-f", help="floor id (default: the deployment's first floor)")
-    parser.add_argument(
+    add_spec_overrides(
+        parser,
         "--master",
-        action="append",
-        default=[],
         metavar="ID=SPEC",
         help="use SPEC (serial device, pyserial URL or sim-master://) for master ID instead of the deployment's",
     )
@@ -28,20 +27,10 @@ def _configure(parser: argparse.ArgumentParser) -> None:
     add_zenoh_flags(parser)
 
 
-def parse_master_overrides(values: list[str]) -> dict[str, str]:
-    specs: dict[str, str] = {}
-    for value in values:
-        master_id, sep, spec = value.partition("=")
-        if not sep or not master_id or not spec:
-            raise UsageError(f"--master {value!r} is not ID=SPEC")
-        specs[master_id] = spec
-    return specs
-
-
 def _run(args: argparse.Namespace) -> int:
     deployment = load_deployment(args.deployment)
     floor = find_floor(deployment, args.floor)
-    specs = parse_master_overrides(args.master)
+    specs = parse_spec_overrides(args.master, "--master", metavar="ID=SPEC")
     unknown = set(specs) - {m.id for m in floor.masters}
     if unknown:
         raise UsageError(f"--master names no master of floor {floor.id!r}: {', '.join(sorted(unknown))}")

@@ -6,19 +6,17 @@ import argparse
 import threading
 
 from ...protocol.deployment import load_deployment
-from ..errors import UsageError
 from ..object.runner import ObjectAgentOptions, run_object_agent
 from ..session import overrides_from_args, stop_on_signals
-from .command import Command, add_deployment_flag, add_zenoh_flags
+from .command import Command, add_deployment_flag, add_spec_overrides, add_zenoh_flags, parse_spec_overrides
 
 
 def _configure(parser: argparse.ArgumentParser) -> None:
     add_deployment_flag(parser)
     parser.add_argument("--id", required=True, help="the object's id in the deployment")
-    parser.add_argument(
+    add_spec_overrides(
+        parser,
         "--reader",
-        action="append",
-        default=[],
         metavar="NAME=SPEC",
         help="reader spec overriding the deployment's (e.g. R1=/dev/ttyUSB0, R2=sim://); repeatable",
     )
@@ -30,21 +28,11 @@ def _configure(parser: argparse.ArgumentParser) -> None:
     add_zenoh_flags(parser)
 
 
-def parse_reader_overrides(items: list[str]) -> dict[str, str]:
-    overrides: dict[str, str] = {}
-    for item in items:
-        name, sep, spec = item.partition("=")
-        if not sep or not name or not spec:
-            raise UsageError(f"--reader {item!r} must be NAME=SPEC")
-        overrides[name] = spec
-    return overrides
-
-
 def _run(args: argparse.Namespace) -> int:
     deployment = load_deployment(args.deployment)
     options = ObjectAgentOptions(
         object_id=args.id,
-        readers=parse_reader_overrides(args.reader),
+        readers=parse_spec_overrides(args.reader, "--reader", metavar="NAME=SPEC"),
         estimator=args.estimator or "",
         kqml_report=args.kqml_report,
         keepalive_s=args.keepalive,

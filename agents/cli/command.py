@@ -6,6 +6,8 @@ import argparse
 from collections.abc import Callable
 from dataclasses import dataclass
 
+from ..errors import UsageError
+
 
 @dataclass(frozen=True)
 class Command:
@@ -39,3 +41,19 @@ def add_zenoh_flags(parser: argparse.ArgumentParser) -> None:
     group.add_argument("--connect", "-e", action="append", metavar="ENDPOINT", help="endpoint to connect to")
     group.add_argument("--listen", "-l", action="append", metavar="ENDPOINT", help="endpoint to listen on")
     group.add_argument("--config", "-c", metavar="FILE", help="a zenoh JSON5 config file")
+
+
+def add_spec_overrides(parser: argparse.ArgumentParser, flag: str, *, metavar: str, help: str) -> None:
+    """A repeatable ``FLAG NAME=SPEC`` option: a device spec that replaces the deployment's for NAME."""
+    parser.add_argument(flag, action="append", default=[], metavar=metavar, help=help)
+
+
+def parse_spec_overrides(values: list[str], flag: str, *, metavar: str) -> dict[str, str]:
+    """The values of an :func:`add_spec_overrides` option as ``{name: spec}``; a malformed one is a UsageError."""
+    specs: dict[str, str] = {}
+    for value in values:
+        name, sep, spec = value.partition("=")
+        if not sep or not name or not spec:
+            raise UsageError(f"{flag} {value!r} is not {metavar}")
+        specs[name] = spec
+    return specs

@@ -31,11 +31,11 @@ from ...protocol import codec
 from ...protocol.deployment import Deployment
 from ...protocol.errors import DecodeError, KeyExprError
 from ...protocol.messages import FloorEvent, ObjectEvent, Occupancy, Pose
-from ..session import SampleWorker, declare_token, reply_error, reply_json
+from ..service import ServiceAgent, decode_from_object
+from ..session import SampleWorker, declare_token, reply_json
 from .errors import QueryError
 from .garbage import GarbageCounter
 from .ingest import BatchIngest, Item
-from .params import query_params
 from .queries import answer
 from .state import ContextState
 
@@ -67,8 +67,12 @@ class FloorSnapshot(msgspec.Struct, forbid_unknown_fields=False):
 _floor_snapshot = msgspec.json.Decoder(FloorSnapshot)
 
 
-class ContextAgent:
+class ContextAgent(ServiceAgent):
     """Keeps the room's context from the live streams; publishes derived events; serves ``context/**``."""
+
+    kind = "context"
+    query_error = QueryError
+    log = log
 
     def __init__(
         self,
@@ -230,15 +234,11 @@ class ContextAgent:
         state = self.state
         if head == "objects":
             if stream == "pose":
-                pose = codec.decode(item.payload, Pose, fmt)
-                if pose.object != name:
-                    raise DecodeError(f"pose of {pose.object!r} published under object {name!r}")
+                pose = decode_from_object(item.payload, Pose, fmt, name, "pose")
                 events.extend(state.update_pose(pose, item.arrival))
                 return
             if stream == "events":
-                event = codec.decode(item.payload, ObjectEvent, fmt)
-                if event.object != name:
-                    raise DecodeError(f"event of {event.object!r} published under object {name!r}")
+                event = decode_from_object(item.payload, ObjectEvent, fmt, name, "event")
                 events.extend(state.apply_object_event(event, item.arrival))
                 return
         elif head == "floor":
@@ -302,21 +302,8 @@ class ContextAgent:
         with self.lock:
             return answer(self.state, path, params, stats=self.stats)
 
-    def _answer(self, query: zenoh.Query) -> None:
-        key = str(query.key_expr)
-        try:
-            try:
-                path = self.keys.relative(key)[1:]
-            except KeyExprError as exc:
-                raise QueryError(str(exc)) from None
-            reply_json(query, key, self.query(path, query_params(query)))
-        except QueryError as exc:
-            reply_error(query, str(exc))
-        except Exception as exc:
-            log.exception("context query %s failed", query.selector)
-            reply_error(query, f"internal error: {exc}")
-        finally:
-            query.drop()
+    def _reply(self, query: zenoh.Query, key: str, path: list[str], params: dict[str, str]) -> None:
+        reply_json(query, key, self.query(path, params))
 
     def stats(self) -> dict[str, Any]:
         return {
@@ -330,17 +317,6 @@ class ContextAgent:
     # ---------------------------------------------------------------- lifetime
 
     def close(self) -> None:
-        entities = (*self._subscribers, *self._token_subscribers, self._queryable, self._token, self._publisher)
-        for entity in entities:
-            try:
-                entity.undeclare()
-            except Exception as exc:
-                log.debug("undeclare: %s", exc)
+        self._undeclare((*self._subscribers, *self._token_subscribers, self._queryable, self._token, self._publisher))
         self.ingest.close()
         self._query_worker.close()
-
-    def __enter__(self) -> ContextAgent:
-        return self
-
-    def __exit__(self, *_exc: object) -> None:
-        self.close()

@@ -3,18 +3,23 @@
 from __future__ import annotations
 
 import logging
-from collections import Counter
+from collections import Counter, deque
 
 
 class GarbageCounter:
     """Counts bad samples per reason and logs them with their key (the first of each reason, then every 1000th)."""
 
-    def __init__(self, logger: logging.Logger, what: str) -> None:
+    def __init__(self, logger: logging.Logger, what: str, *, keep: int = 32) -> None:
         self._log = logger
         self._what = what
         self.by_reason: Counter[str] = Counter()
-        self.last: tuple[str, str] | None = None
+        self.recent: deque[tuple[str, str]] = deque(maxlen=keep)
+        """The last ``keep`` bad samples' keys and reasons, oldest first."""
+
+    @property
+    def last(self) -> tuple[str, str] | None:
         """The last bad sample's key and reason."""
+        return self.recent[-1] if self.recent else None
 
     @property
     def total(self) -> int:
@@ -22,7 +27,7 @@ class GarbageCounter:
 
     def count(self, key: str, reason: str, detail: str = "") -> None:
         self.by_reason[reason] += 1
-        self.last = (key, f"{reason}: {detail}" if detail else reason)
+        self.recent.append((key, f"{reason}: {detail}" if detail else reason))
         seen = self.by_reason[reason]
         if seen == 1 or seen % 1000 == 0:
             self._log.warning("%s: bad sample #%d on %s (%s) %s", self._what, seen, key, reason, detail)

@@ -26,8 +26,8 @@ from ...protocol.errors import DecodeError, KeyExprError
 from ...protocol.messages import ContextEvent, FloorEvent, ObjectEvent, Pose
 from ..context.garbage import GarbageCounter
 from ..context.ingest import BatchIngest, Item
-from ..context.params import query_params
-from ..session import JSON_ENCODING, SampleWorker, declare_token, reply_error
+from ..service import ServiceAgent, decode_from_object
+from ..session import JSON_ENCODING, SampleWorker, declare_token
 from .backend import HistoryBackend
 from .errors import HistoryQueryError
 from .gaps import GapTracker
@@ -53,8 +53,12 @@ class StateReply(msgspec.Struct, forbid_unknown_fields=False):
 _state_reply = msgspec.json.Decoder(StateReply)
 
 
-class HistoryAgent:
+class HistoryAgent(ServiceAgent):
     """Stores what flows on the room's keys into ``backend`` and serves the history queryable."""
+
+    kind = "history"
+    query_error = HistoryQueryError
+    log = log
 
     def __init__(
         self,
@@ -157,14 +161,10 @@ class HistoryAgent:
             if len(parts) == 3 and parts[0] == "objects":
                 object_id, stream = parts[1], parts[2]
                 if stream == "pose":
-                    pose = codec.decode(item.payload, Pose, fmt)
-                    if pose.object != object_id:
-                        raise DecodeError(f"pose of {pose.object!r} published under object {object_id!r}")
+                    pose = decode_from_object(item.payload, Pose, fmt, object_id, "pose")
                     return pose_row(pose, self._json(item.payload, pose, fmt), item.arrival)
                 if stream == "events":
-                    event = codec.decode(item.payload, ObjectEvent, fmt)
-                    if event.object != object_id:
-                        raise DecodeError(f"event of {event.object!r} published under object {object_id!r}")
+                    event = decode_from_object(item.payload, ObjectEvent, fmt, object_id, "event")
                     return event_row("object", object_id, event, self._json(item.payload, event, fmt), item.arrival)
             elif parts == ["context", "events"]:
                 event = codec.decode(item.payload, ContextEvent, fmt)
@@ -282,22 +282,8 @@ class HistoryAgent:
 
     # ---------------------------------------------------------------- queries
 
-    def _answer(self, query: zenoh.Query) -> None:
-        key = str(query.key_expr)
-        try:
-            try:
-                path = self.keys.relative(key)[1:]
-            except KeyExprError as exc:
-                raise HistoryQueryError(str(exc)) from None
-            body = self.queries.answer(path, query_params(query))
-            query.reply(key, body, encoding=JSON_ENCODING)
-        except HistoryQueryError as exc:
-            reply_error(query, str(exc))
-        except Exception as exc:
-            log.exception("history query %s failed", query.selector)
-            reply_error(query, f"internal error: {exc}")
-        finally:
-            query.drop()
+    def _reply(self, query: zenoh.Query, key: str, path: list[str], params: dict[str, str]) -> None:
+        query.reply(key, self.queries.answer(path, params), encoding=JSON_ENCODING)
 
     # ---------------------------------------------------------------- state
 
@@ -320,11 +306,7 @@ class HistoryAgent:
         return self.ingest.drain(timeout) and self.writer.flush(timeout)
 
     def close(self) -> None:
-        for entity in (*self._subscribers, self._token_subscriber, self._queryable, self._token):
-            try:
-                entity.undeclare()
-            except Exception as exc:
-                log.debug("undeclare: %s", exc)
+        self._undeclare((*self._subscribers, self._token_subscriber, self._queryable, self._token))
         with self._backfill_cond:
             self._closing = True
             self._backfill_cond.notify()
@@ -332,9 +314,3 @@ class HistoryAgent:
         self.ingest.close()
         self.writer.close()
         self._query_worker.close()
-
-    def __enter__(self) -> HistoryAgent:
-        return self
-
-    def __exit__(self, *_exc: object) -> None:
-        self.close()

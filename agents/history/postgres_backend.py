@@ -2,13 +2,12 @@
 
 from __future__ import annotations
 
-import threading
 from collections.abc import Sequence
 from typing import Any
 
-from .backend import INTERVAL_KINDS, HistoryBackend
+from .backend import SqlHistoryBackend, split_rows
 from .errors import BackendError, BackendUnavailable
-from .records import EventRow, PoseRow, Row
+from .records import Row
 
 SCHEMA = [
     """
@@ -40,7 +39,7 @@ def _psycopg() -> Any:
     return psycopg
 
 
-class PostgresBackend(HistoryBackend):
+class PostgresBackend(SqlHistoryBackend):
     def __init__(self, url: str) -> None:
         psycopg = _psycopg()
         self.url = url
@@ -53,27 +52,22 @@ class PostgresBackend(HistoryBackend):
             self._writer.commit()
         except psycopg.OperationalError as exc:
             raise BackendUnavailable(f"cannot reach PostgreSQL at {_redact(url)}: {exc}") from exc
-        self._local = threading.local()
-        self._readers: list[Any] = []
-        self._lock = threading.Lock()
+        super().__init__()
 
-    def _reader(self) -> Any:
-        conn = getattr(self._local, "conn", None)
-        if conn is None:
-            conn = self._psycopg.connect(self.url, autocommit=True, connect_timeout=5)
-            self._local.conn = conn
-            with self._lock:
-                self._readers.append(conn)
-        return conn
+    def _connect_reader(self) -> Any:
+        return self._psycopg.connect(self.url, autocommit=True, connect_timeout=5)
 
     def _rows(self, sql: str, params: Sequence[Any] = ()) -> list[tuple[Any, ...]]:
+        """psycopg takes ``%s`` placeholders; the shared queries hold no other ``?`` or ``%``."""
         with self._reader().cursor() as cur:
-            cur.execute(sql, params)
+            cur.execute(sql.replace("?", "%s"), params)
             return cur.fetchall()
 
+    def _bound(self, t: float) -> float:
+        return _finite(t)
+
     def write(self, rows: Sequence[Row]) -> int:
-        poses = [row for row in rows if type(row) is PoseRow]
-        events = [row for row in rows if type(row) is EventRow]
+        poses, events = split_rows(rows)
         new = 0
         try:
             with self._writer.cursor() as cur:
@@ -94,103 +88,6 @@ class PostgresBackend(HistoryBackend):
             self._writer.rollback()
             raise BackendError(f"{_redact(self.url)}: writing {len(rows)} rows failed: {exc}") from exc
         return new
-
-    def last_seqs(self) -> dict[str, int]:
-        rows = self._rows(
-            "SELECT object, MAX(seq) FROM (SELECT object, MAX(seq) AS seq FROM poses GROUP BY object"
-            " UNION ALL SELECT object, MAX(seq) FROM events WHERE stream = 'object' GROUP BY object) s GROUP BY object"
-        )
-        return {object_id: seq for object_id, seq in rows}
-
-    def seqs(self, object_id: str) -> list[int]:
-        rows = self._rows(
-            "SELECT seq FROM poses WHERE object = %s"
-            " UNION ALL SELECT seq FROM events WHERE stream = 'object' AND source = %s ORDER BY 1",
-            (object_id, object_id),
-        )
-        return [seq for (seq,) in rows]
-
-    def trajectory(
-        self, object_id: str, start: float, end: float, limit: int
-    ) -> list[tuple[float, float, float, float | None, int]]:
-        return self._rows(  # type: ignore[return-value]
-            "SELECT t_obs, x, y, heading, seq FROM poses WHERE object = %s AND t_obs >= %s AND t_obs <= %s"
-            " ORDER BY t_obs LIMIT %s",
-            (object_id, _finite(start), _finite(end), limit),
-        )
-
-    def trajectory_payloads(self, object_id: str, start: float, end: float, limit: int) -> list[bytes]:
-        rows = self._rows(
-            "SELECT payload FROM poses WHERE object = %s AND t_obs >= %s AND t_obs <= %s ORDER BY t_obs LIMIT %s",
-            (object_id, _finite(start), _finite(end), limit),
-        )
-        return [bytes(payload) for (payload,) in rows]
-
-    def pose_at(self, object_id: str, t: float) -> bytes | None:
-        rows = self._rows(
-            "SELECT payload FROM poses WHERE object = %s AND t_obs <= %s ORDER BY t_obs DESC LIMIT 1", (object_id, t)
-        )
-        return bytes(rows[0][0]) if rows else None
-
-    def events(
-        self,
-        object_id: str | None,
-        start: float,
-        end: float,
-        *,
-        kinds: Sequence[str] = (),
-        stream: str | None = None,
-        limit: int = 10_000,
-    ) -> list[bytes]:
-        where = ["t_obs >= %s", "t_obs <= %s"]
-        params: list[Any] = [_finite(start), _finite(end)]
-        if object_id is not None:
-            where.append("object = %s")
-            params.append(object_id)
-        if kinds:
-            where.append("kind = ANY(%s)")
-            params.append(list(kinds))
-        if stream is not None:
-            where.append("stream = %s")
-            params.append(stream)
-        params.append(limit)
-        rows = self._rows(
-            f"SELECT payload FROM events WHERE {' AND '.join(where)} ORDER BY t_obs, seq LIMIT %s", params
-        )
-        return [bytes(payload) for (payload,) in rows]
-
-    def interval_events(
-        self, end: float, *, zone: str | None = None, object_id: str | None = None
-    ) -> list[tuple[str, str, str | None, float]]:
-        where = ["stream = 'context'", "kind = ANY(%s)", "t_obs <= %s"]
-        params: list[Any] = [list(INTERVAL_KINDS), _finite(end)]
-        if zone is not None:
-            where.append("(kind = 'object-lost' OR ref = %s)")
-            params.append(zone)
-        if object_id is not None:
-            where.append("object = %s")
-            params.append(object_id)
-        return self._rows(  # type: ignore[return-value]
-            f"SELECT object, kind, ref, t_obs FROM events WHERE {' AND '.join(where)} ORDER BY t_obs, seq", params
-        )
-
-    def objects(self) -> list[tuple[str, int, float, float, int]]:
-        return self._rows(  # type: ignore[return-value]
-            "SELECT object, COUNT(*), MIN(t_obs), MAX(t_obs), MAX(seq) FROM poses GROUP BY object ORDER BY object"
-        )
-
-    def counts(self) -> dict[str, int]:
-        return {
-            "poses": self._rows("SELECT COUNT(*) FROM poses")[0][0],
-            "events": self._rows("SELECT COUNT(*) FROM events")[0][0],
-        }
-
-    def close(self) -> None:
-        with self._lock:
-            readers, self._readers = self._readers, []
-        for conn in readers:
-            conn.close()
-        self._writer.close()
 
 
 def _finite(value: float) -> float:

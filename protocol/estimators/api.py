@@ -11,7 +11,7 @@ from ..deployment import Carpet, ObjectConfig
 from ..geometry import tag_centres
 from ..messages import CarpetCell, Pose, TagRead
 from .batch import BatchPoses, paper_batch, rigid_batch
-from .layout import carpet_info, layout_of
+from .layout import CarpetInfo, carpet_info, layout_of
 from .paper import solve_paper
 from .reads import resolve
 from .result import Estimate, NoFix
@@ -23,7 +23,15 @@ ESTIMATORS: tuple[str, ...] = ("rigid", "paper")
 
 def default_tolerance(carpet: Carpet) -> float:
     """The rigid fit's residual tolerance (cm) on this carpet: 1.5x the layout's covering radius."""
-    return TOLERANCE_FACTOR * carpet_info(carpet).quantization.bound
+    return _rigid_tolerance(carpet_info(carpet), None)
+
+
+def _rigid_tolerance(info: CarpetInfo, tolerance: float | None) -> float:
+    return TOLERANCE_FACTOR * info.quantization.bound if tolerance is None else tolerance
+
+
+def _unknown_estimator(estimator: str) -> ValueError:
+    return ValueError(f"unknown estimator {estimator!r} (known: {', '.join(ESTIMATORS)})")
 
 
 def solve(
@@ -53,12 +61,12 @@ def solve(
     resolved = resolve(layout, info, reads, tag_map, strict=strict)
     sigma_q = info.quantization.sigma
     if estimator == "rigid":
-        tol = TOLERANCE_FACTOR * info.quantization.bound if tolerance is None else tolerance
+        tol = _rigid_tolerance(info, tolerance)
         result = solve_rigid(layout, resolved.indices, resolved.points, sigma_q=sigma_q, tolerance=tol)
     elif estimator == "paper":
         result = solve_paper(layout, resolved.indices, resolved.points, sigma_q=sigma_q)
     else:
-        raise ValueError(f"unknown estimator {estimator!r} (known: {', '.join(ESTIMATORS)})")
+        raise _unknown_estimator(estimator)
     if isinstance(result, NoFix):
         return NoFix(result.reason, resolved.flags + result.flags)
     return to_pose(
@@ -149,11 +157,11 @@ def estimate_batch(
     layout = layout_of(obj)
     info = carpet_info(carpet)
     if estimator == "rigid":
-        tol = TOLERANCE_FACTOR * info.quantization.bound if tolerance is None else tolerance
+        tol = _rigid_tolerance(info, tolerance)
         return rigid_batch(layout, points, mask, sigma_q=info.quantization.sigma, tolerance=tol)
     if estimator == "paper":
         return paper_batch(layout, points, mask, sigma_q=info.quantization.sigma)
-    raise ValueError(f"unknown estimator {estimator!r} (known: {', '.join(ESTIMATORS)})")
+    raise _unknown_estimator(estimator)
 
 
 def cell_points(carpet: Carpet, cells: np.ndarray) -> np.ndarray:

@@ -24,43 +24,14 @@ from roomsense.protocol.messages import (
     Pose,
 )
 
-CARPET = """
-site = "lab"
-room = "test"
-[agent]
-scan_hz = 20.0
-placed_after_s = 0.3
-lifted_after_scans = 3
-ring_size = 64
-[[carpets]]
-id = "main"
-pad_width = 60.0
-pad_height = 60.0
-tag_width = 8.5
-tag_height = 5.5
-pads_m = 5
-pads_n = 3
-columns = 7
-rows = 11
-layout = { pattern = "checkerboard", parity = 0 }
-"""
+from ..support.rooms import cart_room
+from ..support.waiting import eventually
 
-CART = """
-[[objects]]
-id = "cart"
-a = 49.0
-b = 55.0
-readers = [
-  { id = "R1", offset = [20.5, -23.5] },
-  { id = "R2", offset = [-20.5, -23.5] },
-  { id = "R3", offset = [-20.5, 23.5] },
-  { id = "R4", offset = [20.5, 23.5] },
-]
-"""
+AGENT = {"scan_hz": 20.0, "placed_after_s": 0.3, "lifted_after_scans": 3, "ring_size": 64}
 
 
 def deployment_with(motion: str) -> Deployment:
-    return parse_deployment(CARPET + CART + f"motion = {motion}\n")
+    return parse_deployment(cart_room(motion, **AGENT))
 
 
 @dataclass
@@ -86,15 +57,6 @@ class Collector:
     def all_by_arrival(self) -> list[object]:
         with self.lock:
             return sorted([*self.poses, *self.events], key=lambda message: message.seq)
-
-
-def wait_for(predicate, timeout: float = 10.0) -> bool:
-    deadline = time.monotonic() + timeout
-    while time.monotonic() < deadline:
-        if predicate():
-            return True
-        time.sleep(0.02)
-    return predicate()
 
 
 @pytest.fixture
@@ -138,7 +100,7 @@ def test_appeared_moved_placed_in_order_with_increasing_seq(watcher, run_agent) 
     )
     time.sleep(0.2)
     run_agent(deployment_with(motion))
-    assert wait_for(lambda: collector.kinds().count(ObjectPlaced) >= 2, timeout=15)
+    assert eventually(lambda: collector.kinds().count(ObjectPlaced) >= 2, timeout=15)
     kinds = collector.kinds()
     assert kinds[0] is ObjectAppeared
     first_move = kinds.index(ObjectMoved)
@@ -167,7 +129,7 @@ def test_lifted_when_reads_stop_and_appeared_when_back(watcher, run_agent) -> No
     )
     time.sleep(0.2)
     run_agent(deployment_with(motion))
-    assert wait_for(lambda: collector.kinds().count(ObjectAppeared) >= 2, timeout=15)
+    assert eventually(lambda: collector.kinds().count(ObjectAppeared) >= 2, timeout=15)
     kinds = collector.kinds()
     lifted_at = kinds.index(ObjectLifted)
     assert kinds.index(ObjectAppeared) < lifted_at < len(kinds) - 1 - kinds[::-1].index(ObjectAppeared)
@@ -180,7 +142,9 @@ def test_state_queryable_answers_latest_pose_and_since(watcher, run_agent) -> No
     session, collector = watcher
     time.sleep(0.2)
     run_agent(deployment_with('{ route = "static", waypoints = [[120.0, 90.0, 45.0]], miss = 0.0 }'))
-    assert wait_for(lambda: ObjectPlaced in collector.kinds())
+    assert eventually(lambda: ObjectPlaced in collector.kinds())
+    # a still object repeats its pose only as a keep-alive: wait for one after the first
+    assert eventually(lambda: len(collector.poses) >= 2)
 
     def ask(selector: str) -> list[zenoh.Reply]:
         return list(session.get(selector, timeout=5))
@@ -210,7 +174,7 @@ def test_keepalive_publishes_a_still_pose_at_a_low_rate(watcher, run_agent) -> N
         deployment_with('{ route = "static", waypoints = [[120.0, 90.0, 0.0]], miss = 0.0, neighbour = 0.0 }'),
         keepalive_s=0.25,
     )
-    assert wait_for(lambda: len(collector.poses) >= 4, timeout=10)
+    assert eventually(lambda: len(collector.poses) >= 4, timeout=10)
     with collector.lock:
         poses = list(collector.poses)
     # 20 scans per second, but an unchanged pose is only repeated as a keep-alive (every 0.25 s)

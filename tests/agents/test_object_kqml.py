@@ -11,35 +11,13 @@ from roomsense.agents.object.runner import ObjectAgentOptions, run_object_agent
 from roomsense.protocol.deployment import parse_deployment
 from roomsense.protocol.messages import ObjectLifted, ObjectMoved, Pose, ReaderDown
 
-DEPLOYMENT = """
-site = "lab"
-room = "test"
-[agent]
-scan_hz = 20.0
-placed_after_s = 0.2
-[[carpets]]
-id = "main"
-pad_width = 60.0
-pad_height = 60.0
-tag_width = 8.5
-tag_height = 5.5
-pads_m = 5
-pads_n = 3
-columns = 7
-rows = 11
-layout = { pattern = "checkerboard", parity = 0 }
-[[objects]]
-id = "cart"
-a = 49.0
-b = 55.0
-readers = [
-  { id = "R1", offset = [20.5, -23.5] },
-  { id = "R2", offset = [-20.5, -23.5] },
-  { id = "R3", offset = [-20.5, 23.5] },
-  { id = "R4", offset = [20.5, 23.5] },
-]
-motion = { route = "static", waypoints = [[120.0, 90.0, 0.0]], miss = 0.0, neighbour = 0.0 }
-"""
+from ..support.rooms import cart_room
+
+DEPLOYMENT = cart_room(
+    '{ route = "static", waypoints = [[120.0, 90.0, 0.0]], miss = 0.0, neighbour = 0.0 }',
+    scan_hz=20.0,
+    placed_after_s=0.2,
+)
 
 
 def test_event_facts() -> None:

@@ -19,39 +19,18 @@ from roomsense.protocol.deployment import parse_deployment
 from roomsense.protocol.geometry import nearest_tag
 from roomsense.protocol.messages import ObjectEvent, Pose, ReaderDown, ReaderUp
 
+from ..support.rooms import cart_room
+from ..support.waiting import eventually
+
 UID = "0A1B2C3D4E"
 
-BASE = """
-site = "lab"
-room = "test"
-[agent]
-scan_hz = 20.0
-placed_after_s = 0.3
-reopen_min_s = 0.05
-reopen_max_s = 0.4
-[[carpets]]
-id = "main"
-pad_width = 60.0
-pad_height = 60.0
-tag_width = 8.5
-tag_height = 5.5
-pads_m = 5
-pads_n = 3
-columns = 7
-rows = 11
-layout = { pattern = "checkerboard", parity = 0 }
-[[objects]]
-id = "cart"
-a = 49.0
-b = 55.0
-readers = [
-  { id = "R1", offset = [20.5, -23.5] },
-  { id = "R2", offset = [-20.5, -23.5] },
-  { id = "R3", offset = [-20.5, 23.5] },
-  { id = "R4", offset = [20.5, 23.5] },
-]
-motion = { route = "static", waypoints = [[120.0, 90.0, 0.0]], miss = 0.0, neighbour = 0.0 }
-"""
+BASE = cart_room(
+    '{ route = "static", waypoints = [[120.0, 90.0, 0.0]], miss = 0.0, neighbour = 0.0 }',
+    scan_hz=20.0,
+    placed_after_s=0.3,
+    reopen_min_s=0.05,
+    reopen_max_s=0.4,
+)
 
 
 def deployment_with_r1_tag():
@@ -63,15 +42,6 @@ def deployment_with_r1_tag():
     cell, _distance = nearest_tag(plain.carpet("main"), x, y)
     tags = f'[[tags]]\nuid = "{UID}"\ncell = [{cell.m}, {cell.n}, {cell.x}, {cell.y}]\ncarpet = "main"\n'
     return parse_deployment(BASE + tags)
-
-
-def wait_for(predicate, timeout: float = 10.0) -> bool:
-    deadline = time.monotonic() + timeout
-    while time.monotonic() < deadline:
-        if predicate():
-            return True
-        time.sleep(0.02)
-    return predicate()
 
 
 @pytest.fixture
@@ -117,20 +87,20 @@ def test_reader_down_and_up_while_the_others_keep_the_pose(zenoh_endpoint: str, 
         agent = threading.Thread(target=run_object_agent, args=(deployment, options, stop), daemon=True)
         agent.start()
         try:
-            assert wait_for(lambda: any(isinstance(m, Pose) and "R1" in m.readers for m in list(log)))
+            assert eventually(lambda: any(isinstance(m, Pose) and "R1" in m.readers for m in list(log)))
 
             device.stop()
-            assert wait_for(lambda: after(ReaderDown, "R1") is not None)
+            assert eventually(lambda: after(ReaderDown, "R1") is not None)
             down_at = after(ReaderDown, "R1")
             assert down_at is not None
-            assert wait_for(lambda: len(poses_since(down_at)) >= 3), "poses go on from the other three readers"
+            assert eventually(lambda: len(poses_since(down_at)) >= 3), "poses go on from the other three readers"
             assert all(p.readers == ("R2", "R3", "R4") for p in poses_since(down_at)[:3])
 
             device.start()
-            assert wait_for(lambda: after(ReaderUp, "R1") is not None)
+            assert eventually(lambda: after(ReaderUp, "R1") is not None)
             up_at = after(ReaderUp, "R1")
             assert up_at is not None and up_at > down_at
-            assert wait_for(lambda: any("R1" in p.readers for p in poses_since(up_at)))
+            assert eventually(lambda: any("R1" in p.readers for p in poses_since(up_at)))
         finally:
             stop.set()
             agent.join(10)

@@ -7,6 +7,7 @@ import subprocess
 import sys
 import threading
 import time
+from functools import partial
 from pathlib import Path
 
 import zenoh
@@ -16,44 +17,15 @@ from roomsense.agents.session import decode_sample, open_session
 from roomsense.protocol.messages import ObjectEvent, ObjectMoved, Pose
 
 from ..conftest import free_port
+from ..support.rooms import cart_room
+from ..support.waiting import eventually
 
-DEPLOYMENT = """
-site = "lab"
-room = "test"
-[agent]
-scan_hz = 20.0
-[[carpets]]
-id = "main"
-pad_width = 60.0
-pad_height = 60.0
-tag_width = 8.5
-tag_height = 5.5
-pads_m = 5
-pads_n = 3
-columns = 7
-rows = 11
-layout = { pattern = "checkerboard", parity = 0 }
-[[objects]]
-id = "cart"
-a = 49.0
-b = 55.0
-readers = [
-  { id = "R1", offset = [20.5, -23.5] },
-  { id = "R2", offset = [-20.5, -23.5] },
-  { id = "R3", offset = [-20.5, 23.5] },
-  { id = "R4", offset = [20.5, 23.5] },
-]
-motion = { waypoints = [[80.0, 90.0, 0.0], [220.0, 90.0, 0.0]], speed_cm_s = 80.0, dwell_s = 0.0 }
-"""
+wait_for = partial(eventually, timeout=15.0)
 
-
-def wait_for(predicate, timeout: float = 15.0) -> bool:
-    deadline = time.monotonic() + timeout
-    while time.monotonic() < deadline:
-        if predicate():
-            return True
-        time.sleep(0.02)
-    return predicate()
+DEPLOYMENT = cart_room(
+    "{ waypoints = [[80.0, 90.0, 0.0], [220.0, 90.0, 0.0]], speed_cm_s = 80.0, dwell_s = 0.0 }",
+    scan_hz=20.0,
+)
 
 
 def test_agents_reconnect_after_router_restart(tmp_path: Path) -> None:

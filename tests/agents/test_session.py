@@ -5,6 +5,7 @@ from __future__ import annotations
 import json
 import threading
 import time
+from functools import partial
 
 import pytest
 import zenoh
@@ -28,6 +29,9 @@ from roomsense.protocol.errors import DecodeError
 from roomsense.protocol.messages import ObjectEvent, ObjectLifted, Pose
 
 from ..conftest import free_port
+from ..support.waiting import eventually
+
+wait_for = partial(eventually, timeout=5.0, interval=0.01)
 
 DEPLOYMENT_TOML = """
 site = "lab"
@@ -39,15 +43,6 @@ router_listen = ["tcp/127.0.0.1:2"]
 user = "alice"
 password = "secret"
 """
-
-
-def wait_for(predicate, timeout: float = 5.0) -> bool:
-    deadline = time.monotonic() + timeout
-    while time.monotonic() < deadline:
-        if predicate():
-            return True
-        time.sleep(0.01)
-    return predicate()
 
 
 def pose(seq: int = 1) -> Pose:

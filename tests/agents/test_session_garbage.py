@@ -7,7 +7,6 @@ import signal
 import subprocess
 import sys
 import threading
-import time
 from pathlib import Path
 
 import zenoh
@@ -16,35 +15,14 @@ from roomsense.agents.object.runner import ObjectAgentOptions, run_object_agent
 from roomsense.agents.session import open_session
 from roomsense.protocol.deployment import parse_deployment
 
-DEPLOYMENT = """
-site = "lab"
-room = "test"
-[agent]
-scan_hz = 20.0
-placed_after_s = 0.2
-[[carpets]]
-id = "main"
-pad_width = 60.0
-pad_height = 60.0
-tag_width = 8.5
-tag_height = 5.5
-pads_m = 5
-pads_n = 3
-columns = 7
-rows = 11
-layout = { pattern = "checkerboard", parity = 0 }
-[[objects]]
-id = "cart"
-a = 49.0
-b = 55.0
-readers = [
-  { id = "R1", offset = [20.5, -23.5] },
-  { id = "R2", offset = [-20.5, -23.5] },
-  { id = "R3", offset = [-20.5, 23.5] },
-  { id = "R4", offset = [20.5, 23.5] },
-]
-motion = { waypoints = [[80.0, 90.0, 0.0], [220.0, 90.0, 0.0]], speed_cm_s = 80.0, dwell_s = 0.3 }
-"""
+from ..support.rooms import cart_room
+from ..support.waiting import eventually
+
+DEPLOYMENT = cart_room(
+    "{ waypoints = [[80.0, 90.0, 0.0], [220.0, 90.0, 0.0]], speed_cm_s = 80.0, dwell_s = 0.3 }",
+    scan_hz=20.0,
+    placed_after_s=0.2,
+)
 
 GARBAGE: list[tuple[str, bytes, str | None]] = [
     ("lab/test/objects/cart/events", b"not json at all", None),
@@ -54,15 +32,6 @@ GARBAGE: list[tuple[str, bytes, str | None]] = [
     ("lab/test/objects/cart/pose", b"", "application/json;roomsense/pose"),
     ("lab/test/context/events", b"[1, 2, 3]", "application/json;roomsense/zone-entered"),
 ]
-
-
-def wait_for(predicate, timeout: float = 10.0) -> bool:
-    deadline = time.monotonic() + timeout
-    while time.monotonic() < deadline:
-        if predicate():
-            return True
-        time.sleep(0.02)
-    return predicate()
 
 
 def test_garbage_is_counted_logged_and_survived(tmp_path: Path, zenoh_endpoint: str) -> None:
@@ -95,7 +64,7 @@ def test_garbage_is_counted_logged_and_survived(tmp_path: Path, zenoh_endpoint: 
             def ask(selector: str) -> list[zenoh.Reply]:
                 return list(session.get(selector, timeout=5))
 
-            assert wait_for(lambda: any("object-" in line for line in lines)), "the watcher prints the cart's events"
+            assert eventually(lambda: any("object-" in line for line in lines)), "the watcher prints the cart's events"
             for key, payload, encoding in GARBAGE:
                 session.put(key, payload, encoding=encoding)
             printed_before_garbage = len(lines)
@@ -105,7 +74,7 @@ def test_garbage_is_counted_logged_and_survived(tmp_path: Path, zenoh_endpoint: 
                 seen.append(json.loads(reply.err.payload.to_bytes())["error"])
             [reply] = ask("lab/test/objects/cart/state")
             state.append(json.loads(reply.ok.payload.to_bytes()))
-            assert wait_for(lambda: len(lines) > printed_before_garbage + 2), "the watcher goes on printing"
+            assert eventually(lambda: len(lines) > printed_before_garbage + 2), "the watcher goes on printing"
         watch.send_signal(signal.SIGINT)
         watch.wait(30)
         for reader in readers:

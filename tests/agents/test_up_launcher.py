@@ -4,20 +4,15 @@ from __future__ import annotations
 
 import os
 import time
+from functools import partial
 from pathlib import Path
 
 from roomsense.agents.launcher import Launcher, child_main, cli_command
 
 from ..conftest import free_port
+from ..support.waiting import eventually
 
-
-def wait_for(predicate, timeout: float = 20.0) -> bool:
-    deadline = time.monotonic() + timeout
-    while time.monotonic() < deadline:
-        if predicate():
-            return True
-        time.sleep(0.05)
-    return predicate()
+wait_for = partial(eventually, timeout=20.0, interval=0.05)
 
 
 def test_a_failing_child_is_restarted_then_given_up(tmp_path: Path) -> None:

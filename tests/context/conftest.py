@@ -2,141 +2,18 @@
 
 from __future__ import annotations
 
-import time
-from collections.abc import Callable, Iterator
 from pathlib import Path
 
 import pytest
-import zenoh
 
-from roomsense.agents.object.agent import ObjectAgent
-from roomsense.agents.session import open_session, stamp
-from roomsense.protocol.deployment import Deployment, ObjectConfig, ReaderConfig, load_deployment
-from roomsense.protocol.messages import Pose, Scan, TagRead
+from ..support.rooms import write_deployment, zoned_room
+from ..support.scripted import deployment, scripted, sessions, wait
 
-DEPLOYMENT = """
-site = "lab"
-room = "ctx"
+__all__ = ["deployment", "deployment_dir", "scripted", "sessions", "wait"]
 
-[zenoh]
-mode = "client"
-connect = ["{endpoint}"]
-
-[kqml]
-enabled = false
-
-[context]
-proximity_cm = 100.0
-proximity_hysteresis_cm = 10.0
-facing_deg = 20.0
-facing_range_cm = 500.0
-
-[agent]
-ring_size = 4096
-
-[[zones]]
-id = "stage"
-polygon = [[0.0, 0.0], [200.0, 0.0], [200.0, 200.0], [0.0, 200.0]]
-
-[[zones]]
-id = "audience"
-polygon = [[400.0, 0.0], [600.0, 0.0], [600.0, 200.0], [400.0, 200.0]]
-"""
-
-
-def write_deployment(folder: Path, endpoint: str, extra: str = "") -> Path:
-    folder.mkdir(parents=True, exist_ok=True)
-    (folder / "deployment.toml").write_text(DEPLOYMENT.format(endpoint=endpoint) + extra)
-    return folder
+DEPLOYMENT = zoned_room("ctx")
 
 
 @pytest.fixture
 def deployment_dir(tmp_path: Path, zenoh_endpoint: str) -> Path:
-    return write_deployment(tmp_path / "deployment", zenoh_endpoint)
-
-
-@pytest.fixture
-def deployment(deployment_dir: Path) -> Deployment:
-    return load_deployment(deployment_dir)
-
-
-@pytest.fixture
-def sessions(deployment: Deployment) -> Iterator[Callable[[], zenoh.Session]]:
-    """Opens client sessions on the test router; all are closed at the end of the test."""
-    opened: list[zenoh.Session] = []
-
-    def open_one() -> zenoh.Session:
-        session = open_session(deployment)
-        opened.append(session)
-        return session
-
-    yield open_one
-    for session in reversed(opened):
-        session.close()
-
-
-class ScriptedObject:
-    """A real object agent whose estimator returns the pose the test sets (no readers, no motion model)."""
-
-    def __init__(self, session: zenoh.Session, deployment: Deployment, object_id: str, **options: object) -> None:
-        self.session = session
-        self.object_id = object_id
-        self._next: Pose | None = None
-        obj = ObjectConfig(id=object_id, a=40.0, b=40.0, readers=(ReaderConfig(id="R1", offset=(0.0, 0.0)),))
-        options.setdefault("keepalive_s", 3600.0)
-        self.agent = ObjectAgent(session, deployment.keys, obj, deployment.agent, self._estimate, **options)  # type: ignore[arg-type]
-
-    def _estimate(self, _scan: Scan) -> Pose | None:
-        return self._next
-
-    def place(self, x: float, y: float, heading: float | None = 0.0, sigma: float = 2.0) -> list[object]:
-        self._next = Pose(
-            object=self.object_id,
-            seq=0,
-            time=0.0,
-            x=x,
-            y=y,
-            heading=heading,
-            sigma_xy=sigma,
-            sigma_heading=None if heading is None else 1.0,
-            readers=("R1",),
-            estimator="scripted",
-        )
-        now, _, timestamp = stamp(self.session)
-        scan = Scan(object=self.object_id, seq=self.agent.next_scan_seq(), time=now, reads=(TagRead("R1", now),))
-        return self.agent.process(scan, timestamp)
-
-    def close(self) -> None:
-        self.agent.close()
-
-
-@pytest.fixture
-def scripted(deployment: Deployment, sessions: Callable[[], zenoh.Session]) -> Iterator[Callable[..., ScriptedObject]]:
-    made: list[ScriptedObject] = []
-    session = sessions()
-
-    def make(object_id: str, **options: object) -> ScriptedObject:
-        obj = ScriptedObject(session, deployment, object_id, **options)
-        made.append(obj)
-        return obj
-
-    yield make
-    for obj in made:
-        obj.close()
-
-
-def wait_for(condition: Callable[[], object], timeout: float = 10.0, what: str = "condition") -> object:
-    """Poll ``condition`` until it returns something truthy; fail the test after ``timeout`` seconds."""
-    deadline = time.monotonic() + timeout
-    while True:
-        value = condition()
-        if value:
-            return value
-        if time.monotonic() > deadline:
-            pytest.fail(f"timed out after {timeout} s waiting for {what}")
-        time.sleep(0.02)
-
-
-@pytest.fixture
-def wait() -> Callable[..., object]:
-    return wait_for
+    return write_deployment(tmp_path / "deployment", DEPLOYMENT.format(endpoint=zenoh_endpoint))

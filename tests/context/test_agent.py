@@ -2,8 +2,8 @@
 
 from __future__ import annotations
 
-import json
 from collections.abc import Callable
+from functools import partial
 from typing import Any
 
 import zenoh
@@ -14,16 +14,9 @@ from roomsense.protocol import codec
 from roomsense.protocol.deployment import Deployment
 from roomsense.protocol.messages import ContextEvent, PlayerEntered
 
+from ..support import replies
 
-def get_json(session: zenoh.Session, selector: str) -> Any:
-    """One query from a plain Zenoh client, as a smart-room app would send it; returns the decoded reply."""
-    replies = list(session.get(selector, timeout=5.0))
-    assert len(replies) == 1, selector
-    reply = replies[0]
-    if reply.ok is None:
-        return {"error-reply": json.loads(reply.err.payload.to_bytes())}
-    assert str(reply.ok.encoding).startswith("application/json")
-    return json.loads(reply.ok.payload.to_bytes())
+get_json = partial(replies.get_json, check_encoding=True)
 
 
 def test_plain_client_queries_the_context(
@@ -53,10 +46,13 @@ def test_plain_client_queries_the_context(
         assert [n["object"] for n in nearest] == ["c", "b"] and nearest[0]["distance"] == 20.0
         assert [n["object"] for n in get_json(client, f"{prefix}/context/nearest?object=a;k=1")] == ["b"]
         assert get_json(client, f"{prefix}/context/near") == [{"a": "a", "b": "b", "distance": 50.0}]
-        wait(lambda: get_json(client, f"{prefix}/context/facing"), what="facing pairs")
+        a_faces_b = {"object": "a", "target": "b", "kind": "object"}
+        b_faces_a = {"object": "b", "target": "a", "kind": "object"}
+        # facing is evaluated on the agent's facing tick: wait until it has seen both poses
+        wait(lambda: len(get_json(client, f"{prefix}/context/facing")) >= 2, what="two facing pairs")
         facing = get_json(client, f"{prefix}/context/facing")
-        assert {"object": "a", "target": "b", "kind": "object"} in facing
-        assert {"object": "b", "target": "a", "kind": "object"} in facing
+        assert a_faces_b in facing
+        assert b_faces_a in facing
 
         error = get_json(client, f"{prefix}/context/nearest?x=abc;k=2")["error-reply"]
         assert "x='abc' is not a number" in error["error"]
@@ -117,8 +113,9 @@ def test_garbage_is_counted_and_the_agent_goes_on(
         wait(lambda: agent.garbage.total == 5, what="five bad samples counted")
         wait(lambda: "a" in agent.state, what="the good pose after the bad ones")
         assert agent.garbage.by_reason["undecodable payload"] == 5
-        key, reason = agent.garbage.last or ("", "")
-        assert key.endswith("objects/someone-else/pose") and "published under object 'someone-else'" in reason
+        # samples on different keys arrive in no fixed order: look for the misnamed pose among the recent ones
+        misnamed = [(k, r) for k, r in agent.garbage.recent if k.endswith("objects/someone-else/pose")]
+        assert len(misnamed) == 1 and "published under object 'someone-else'" in misnamed[0][1]
         stats = agent.query(["stats"], {})
         assert stats["garbage"] == {"undecodable payload": 5} and stats["objects"] == 1
 

@@ -4,8 +4,6 @@ from __future__ import annotations
 
 import asyncio
 import signal
-import subprocess
-import sys
 from collections.abc import Callable
 from pathlib import Path
 from typing import Any
@@ -18,13 +16,8 @@ from roomsense.agents.errors import UsageError
 from roomsense.kqml.client import KqmlClient
 from roomsense.kqml.errors import TransportError
 
-
-def free_port() -> int:
-    import socket
-
-    with socket.socket() as sock:
-        sock.bind(("127.0.0.1", 0))
-        return sock.getsockname()[1]
+from ..conftest import free_port
+from ..support.processes import kill_if_running, start_logged
 
 
 async def ask_when_up(port: int, pattern: str, timeout: float = 30.0) -> Any:
@@ -43,18 +36,7 @@ def test_context_agent_process_serves_kqml(tmp_path: Path, deployment_dir: Path,
     scripted("a").place(100.0, 100.0, heading=45.0)
     port = free_port()
     log = tmp_path / "context.log"
-    command = [
-        sys.executable,
-        "-m",
-        "roomsense.agents",
-        "agent",
-        "context",
-        "-d",
-        str(deployment_dir),
-        "--kqml",
-        f"127.0.0.1:{port}",
-    ]
-    process = subprocess.Popen(command, stdout=log.open("ab"), stderr=subprocess.STDOUT)
+    process = start_logged(log, "agent", "context", "-d", str(deployment_dir), "--kqml", f"127.0.0.1:{port}")
     try:
         poses = asyncio.run(ask_when_up(port, "(pose ?o ?x ?y ?h)"))
         assert poses == [("pose", "a", 100.0, 100.0, 45.0)]
@@ -63,9 +45,7 @@ def test_context_agent_process_serves_kqml(tmp_path: Path, deployment_dir: Path,
         process.send_signal(signal.SIGTERM)
         assert process.wait(timeout=15.0) == 0, log.read_text()
     finally:
-        if process.poll() is None:
-            process.kill()
-            process.wait()
+        kill_if_running(process)
 
 
 def test_command_line_checks() -> None:

@@ -5,7 +5,6 @@ from __future__ import annotations
 import json
 import signal
 import subprocess
-import sys
 import time
 from collections.abc import Callable
 from pathlib import Path
@@ -15,20 +14,12 @@ import zenoh
 
 from roomsense.protocol.deployment import Deployment
 
+from ..support.processes import kill_if_running, start_logged, start_object_agent, terminate_all
+from ..support.rooms import CARPET, cart
+
 
 def start_context_agent(deployment_dir: Path, log: Path) -> subprocess.Popen[bytes]:
-    command = [
-        sys.executable,
-        "-m",
-        "roomsense.agents",
-        "-v",
-        "agent",
-        "context",
-        "-d",
-        str(deployment_dir),
-        "--no-kqml",
-    ]
-    return subprocess.Popen(command, stdout=log.open("ab"), stderr=subprocess.STDOUT)
+    return start_logged(log, "-v", "agent", "context", "-d", str(deployment_dir), "--no-kqml")
 
 
 def objects_view(client: zenoh.Session, deployment: Deployment) -> dict[str, Any]:
@@ -76,9 +67,7 @@ def test_kill_9_and_restart_restores_the_full_state(
         first.send_signal(signal.SIGKILL)
         assert first.wait(timeout=10.0) == -signal.SIGKILL
     finally:
-        if first.poll() is None:
-            first.kill()
-            first.wait()
+        kill_if_running(first)
     started = time.monotonic()
     second = start_context_agent(deployment_dir, log)
     try:
@@ -88,12 +77,11 @@ def test_kill_9_and_restart_restores_the_full_state(
         second.send_signal(signal.SIGTERM)
         assert second.wait(timeout=15.0) == 0, log.read_text()
     finally:
-        if second.poll() is None:
-            second.kill()
-            second.wait()
+        kill_if_running(second)
 
 
-CARPET_ROOM = """
+CARPET_ROOM = (
+    """
 site = "lab"
 room = "procs"
 
@@ -109,18 +97,9 @@ proximity_cm = 100.0
 [agent]
 scan_hz = 20.0
 
-[[carpets]]
-id = "main"
-pad_width = 60.0
-pad_height = 60.0
-tag_width = 8.5
-tag_height = 5.5
-pads_m = 5
-pads_n = 3
-columns = 7
-rows = 11
-layout = { pattern = "checkerboard", parity = 0 }
-
+"""
+    + CARPET
+    + """
 [[zones]]
 id = "stage"
 polygon = [[0.0, 0.0], [200.0, 0.0], [200.0, 180.0], [0.0, 180.0]]
@@ -128,37 +107,12 @@ polygon = [[0.0, 0.0], [200.0, 0.0], [200.0, 180.0], [0.0, 180.0]]
 [[zones]]
 id = "window"
 polygon = [[220.0, 0.0], [300.0, 0.0], [300.0, 180.0], [220.0, 180.0]]
-""" + "".join(
-    f"""
-[[objects]]
-id = "{name}"
-a = 49.0
-b = 55.0
-readers = [
-  {{ id = "R1", offset = [20.5, -23.5] }}, {{ id = "R2", offset = [-20.5, -23.5] }},
-  {{ id = "R3", offset = [-20.5, 23.5] }}, {{ id = "R4", offset = [20.5, 23.5] }},
-]
-motion = {{ route = "static", waypoints = [[{x}, 90.0, {heading}]], miss = 0.0, neighbour = 0.0 }}
 """
-    for name, x, heading in (("a", 80.0, 0.0), ("b", 140.0, 180.0), ("c", 265.0, 90.0))
+    + "".join(
+        cart(name, motion=f'{{ route = "static", waypoints = [[{x}, 90.0, {heading}]], miss = 0.0, neighbour = 0.0 }}')
+        for name, x, heading in (("a", 80.0, 0.0), ("b", 140.0, 180.0), ("c", 265.0, 90.0))
+    )
 )
-
-
-def start_object_agent(deployment_dir: Path, object_id: str, log: Path) -> subprocess.Popen[bytes]:
-    command = [
-        sys.executable,
-        "-m",
-        "roomsense.agents",
-        "agent",
-        "object",
-        "-d",
-        str(deployment_dir),
-        "--id",
-        object_id,
-        "--keepalive",
-        "3600",
-    ]
-    return subprocess.Popen(command, stdout=log.open("ab"), stderr=subprocess.STDOUT)
 
 
 def latest_poses(client: zenoh.Session, prefix: str) -> dict[str, Any]:
@@ -183,7 +137,7 @@ def test_kill_9_with_real_object_agent_processes(
     client = sessions()
     prefix = "lab/procs"
     log = tmp_path / "agents.log"
-    processes = [start_object_agent(folder, name, log) for name in ("a", "b", "c")]
+    processes = [start_object_agent(folder, name, log, "--keepalive", "3600") for name in ("a", "b", "c")]
     try:
         wait(lambda: all(latest_poses(client, prefix).get(n) for n in "abc"), timeout=30.0, what="three object agents")
         time.sleep(0.3)  # let the static objects settle (placed), then nothing is published any more
@@ -216,13 +170,4 @@ def test_kill_9_with_real_object_agent_processes(
         context.send_signal(signal.SIGTERM)
         assert context.wait(timeout=15.0) == 0
     finally:
-        for process in [*processes, locals().get("context")]:
-            if process is not None and process.poll() is None:
-                process.send_signal(signal.SIGTERM)
-        for process in [*processes, locals().get("context")]:
-            if process is not None:
-                try:
-                    process.wait(timeout=10.0)
-                except subprocess.TimeoutExpired:
-                    process.kill()
-                    process.wait()
+        terminate_all([*processes, locals().get("context")])

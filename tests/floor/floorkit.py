@@ -1,18 +1,17 @@
-"""Helpers for the floor tests: a small fast floor deployment and waiting for samples."""
+"""Helpers for the floor tests: a small fast floor deployment, its agent processes and collected samples."""
 
 from __future__ import annotations
 
 import signal
 import subprocess
-import sys
 import threading
-import time
-from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
 from roomsense.agents.session import decode_sample
 from roomsense.protocol.deployment import Deployment, parse_deployment
+
+from ..support.processes import roomsense_command
 
 AMIRA, OMAR = "0A00B1C2D3", "0A00B1C2D4"
 
@@ -82,15 +81,6 @@ class Collector:
             return list(self.items)
 
 
-def wait_for(predicate: Callable[[], bool], timeout: float = 10.0, what: str = "condition") -> None:
-    deadline = time.monotonic() + timeout
-    while time.monotonic() < deadline:
-        if predicate():
-            return
-        time.sleep(0.01)
-    raise AssertionError(f"timed out after {timeout} s waiting for {what}")
-
-
 def write_fast_floor(folder: Path, endpoint: str, *, error_rate: float = 0.1108) -> Path:
     """:func:`fast_floor` as a deployment folder on disk, for agents run as real processes."""
     folder.mkdir(parents=True, exist_ok=True)
@@ -103,7 +93,7 @@ def write_fast_floor(folder: Path, endpoint: str, *, error_rate: float = 0.1108)
 def roomsense_process(*args: str) -> subprocess.Popen[str]:
     """``roomsense ARGS`` as a child process (its own interpreter), stdout piped as text."""
     return subprocess.Popen(
-        [sys.executable, "-m", "roomsense.agents", *args],
+        roomsense_command(*args),
         stdout=subprocess.PIPE,
         stderr=subprocess.PIPE,
         text=True,

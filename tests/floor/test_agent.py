@@ -13,7 +13,8 @@ from roomsense.agents.floor.sim import FloorWorld
 from roomsense.agents.session import open_session
 from roomsense.protocol.messages import FloorEvent, Occupancy, PlayerEntered, PlayerLeft
 
-from .floorkit import AMIRA, OMAR, Collector, fast_floor, wait_for
+from ..support.waiting import wait_for
+from .floorkit import AMIRA, OMAR, Collector, fast_floor
 
 
 def test_each_step_is_exactly_one_left_and_one_entered(

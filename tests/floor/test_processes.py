@@ -9,7 +9,8 @@ import zenoh
 from roomsense.protocol.deployment import load_deployment
 from roomsense.protocol.messages import FloorEvent, Occupancy, PlayerEntered
 
-from .floorkit import Collector, roomsense_process, stop_process, wait_for, write_fast_floor
+from ..support.waiting import wait_for
+from .floorkit import Collector, roomsense_process, stop_process, write_fast_floor
 
 
 def test_agent_process_on_simulated_master_process(

@@ -29,7 +29,8 @@ from roomsense.protocol.deployment import load_deployment
 from roomsense.protocol.messages import FloorEvent, PlayerEntered
 
 from ..conftest import free_port
-from .floorkit import AMIRA, Collector, roomsense_process, stop_process, wait_for, write_fast_floor
+from ..support.waiting import wait_for
+from .floorkit import AMIRA, Collector, roomsense_process, stop_process, write_fast_floor
 
 PATH = [1, 2, 5, 6, 3]
 

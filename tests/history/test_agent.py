@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import json
 import time
 from collections.abc import Callable
 from pathlib import Path
@@ -18,14 +17,7 @@ from roomsense.agents.session import put_message, stamp
 from roomsense.protocol.deployment import Deployment
 from roomsense.protocol.messages import ObjectMoved, PlayerEntered, Pose
 
-
-def get_json(session: zenoh.Session, selector: str) -> Any:
-    replies = list(session.get(selector, timeout=5.0))
-    assert len(replies) == 1, selector
-    reply = replies[0]
-    if reply.ok is None:
-        return {"error-reply": json.loads(reply.err.payload.to_bytes())}
-    return json.loads(reply.ok.payload.to_bytes())
+from ..support.replies import get_json
 
 
 def open_store(tmp_path: Path) -> SqliteBackend:

@@ -6,7 +6,6 @@ import json
 import signal
 import sqlite3
 import subprocess
-import sys
 import threading
 import time
 from collections.abc import Callable
@@ -17,21 +16,12 @@ import zenoh
 
 from roomsense.protocol.deployment import Deployment, load_deployment
 
+from ..support.processes import kill_if_running, start_logged, start_object_agent, terminate_all
+from ..support.rooms import CARPET, cart
+
 
 def start_store(deployment_dir: Path, db: Path, log: Path) -> subprocess.Popen[bytes]:
-    command = [
-        sys.executable,
-        "-m",
-        "roomsense.agents",
-        "-v",
-        "agent",
-        "history",
-        "-d",
-        str(deployment_dir),
-        "--db",
-        f"sqlite:///{db}",
-    ]
-    return subprocess.Popen(command, stdout=log.open("ab"), stderr=subprocess.STDOUT)
+    return start_logged(log, "-v", "agent", "history", "-d", str(deployment_dir), "--db", f"sqlite:///{db}")
 
 
 def store_is_up(client: zenoh.Session, deployment: Deployment) -> bool:
@@ -107,12 +97,11 @@ def test_kill_9_mid_stream_loses_nothing_and_duplicates_nothing(
         assert store.wait(timeout=15.0) == 0, log.read_text()
     finally:
         stop.set()
-        if store.poll() is None:
-            store.kill()
-            store.wait()
+        kill_if_running(store)
 
 
-MOVING_ROOM = """
+MOVING_ROOM = (
+    """
 site = "lab"
 room = "moving"
 
@@ -130,30 +119,16 @@ ring_size = 4096
 batch_rows = 200
 batch_ms = 20.0
 
-[[carpets]]
-id = "main"
-pad_width = 60.0
-pad_height = 60.0
-tag_width = 8.5
-tag_height = 5.5
-pads_m = 5
-pads_n = 3
-columns = 7
-rows = 11
-layout = { pattern = "checkerboard", parity = 0 }
-""" + "".join(
-    f"""
-[[objects]]
-id = "{name}"
-a = 49.0
-b = 55.0
-readers = [
-  {{ id = "R1", offset = [20.5, -23.5] }}, {{ id = "R2", offset = [-20.5, -23.5] }},
-  {{ id = "R3", offset = [-20.5, 23.5] }}, {{ id = "R4", offset = [20.5, 23.5] }},
-]
-motion = {{ waypoints = [[60.0, {y}, 0.0], [240.0, {y}, 90.0]], speed_cm_s = 60.0, dwell_s = 0.0, seed = {seed} }}
 """
-    for name, y, seed in (("mover-1", 60.0, 1), ("mover-2", 120.0, 2))
+    + CARPET
+    + "".join(
+        cart(
+            name,
+            motion=f"{{ waypoints = [[60.0, {y}, 0.0], [240.0, {y}, 90.0]], speed_cm_s = 60.0, dwell_s = 0.0, "
+            f"seed = {seed} }}",
+        )
+        for name, y, seed in (("mover-1", 60.0, 1), ("mover-2", 120.0, 2))
+    )
 )
 
 
@@ -175,14 +150,7 @@ def test_kill_9_mid_stream_with_real_object_agent_processes(
     db = tmp_path / "history.sqlite3"
     log = tmp_path / "agents.log"
     movers = ("mover-1", "mover-2")
-    agents = [
-        subprocess.Popen(
-            [sys.executable, "-m", "roomsense.agents", "agent", "object", "-d", str(folder), "--id", name],
-            stdout=log.open("ab"),
-            stderr=subprocess.STDOUT,
-        )
-        for name in movers
-    ]
+    agents = [start_object_agent(folder, name, log) for name in movers]
     store = start_store(folder, db, log)
     try:
         wait(lambda: store_is_up(client, deployment), timeout=30.0, what="the store")
@@ -207,12 +175,4 @@ def test_kill_9_mid_stream_with_real_object_agent_processes(
         store.send_signal(signal.SIGTERM)
         assert store.wait(timeout=15.0) == 0, log.read_text()
     finally:
-        for process in (*agents, store):
-            if process.poll() is None:
-                process.send_signal(signal.SIGTERM)
-        for process in (*agents, store):
-            try:
-                process.wait(timeout=10.0)
-            except subprocess.TimeoutExpired:
-                process.kill()
-                process.wait()
+        terminate_all((*agents, store))

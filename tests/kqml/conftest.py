@@ -16,15 +16,9 @@ import pytest
 from roomsense.kqml.memory import MemoryProvider
 from roomsense.kqml.server import KqmlServerThread
 
+from ..conftest import free_port as free_port  # the KQML tests import it from here
+
 PEERS = Path(__file__).parent / "peers"
-
-
-def free_port() -> int:
-    import socket
-
-    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as sock:
-        sock.bind(("127.0.0.1", 0))
-        return sock.getsockname()[1]
 
 
 class RunningServer(KqmlServerThread):

@@ -4,8 +4,8 @@ from __future__ import annotations
 
 import asyncio
 import math
-import time
 from collections.abc import Collection
+from functools import partial
 from typing import Any
 
 import pytest
@@ -16,16 +16,13 @@ from roomsense.kqml.memory import MemoryProvider
 from roomsense.kqml.message import Performative
 from roomsense.kqml.provider import ContextProvider
 
+from ..support import waiting
+
+eventually = partial(waiting.eventually, timeout=5.0, interval=0.01)
+
 
 def run(coro: Any) -> Any:
     return asyncio.run(asyncio.wait_for(coro, 30))
-
-
-def eventually(condition: Any, timeout: float = 5.0) -> bool:
-    deadline = time.monotonic() + timeout
-    while not condition() and time.monotonic() < deadline:
-        time.sleep(0.01)
-    return condition()
 
 
 class Distances:

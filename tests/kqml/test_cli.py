@@ -14,7 +14,7 @@ from roomsense.agents.cli import kqml as kqml_cli
 from roomsense.agents.errors import UsageError
 from roomsense.kqml.client import KqmlClient
 
-from .conftest import free_port
+from ..conftest import free_port
 
 
 def cli(*argv: str) -> int:

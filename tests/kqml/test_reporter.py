@@ -2,21 +2,16 @@
 
 from __future__ import annotations
 
-import time
+from functools import partial
 
 from roomsense.kqml.memory import MemoryProvider
 from roomsense.kqml.reporter import KqmlReporter
 
-from .conftest import RunningServer, free_port
+from ..conftest import free_port
+from ..support.waiting import eventually
+from .conftest import RunningServer
 
-
-def wait_until(condition, timeout: float = 10.0) -> bool:
-    deadline = time.monotonic() + timeout
-    while time.monotonic() < deadline:
-        if condition():
-            return True
-        time.sleep(0.01)
-    return condition()
+wait_until = partial(eventually, timeout=10.0, interval=0.01)
 
 
 def test_reports_arrive_as_tells_in_order(make_server) -> None:

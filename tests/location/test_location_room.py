@@ -5,6 +5,7 @@ from __future__ import annotations
 import asyncio
 import json
 import time
+from functools import partial
 from pathlib import Path
 
 import msgspec
@@ -24,6 +25,9 @@ from roomsense.kqml.client import KqmlClient
 from roomsense.protocol.deployment import Deployment, load_deployment
 
 from ..conftest import free_port
+from ..support.waiting import eventually
+
+wait_for = partial(eventually, timeout=10.0, interval=0.05)
 
 DEPLOYMENT = Path(__file__).resolve().parents[2] / "deployments" / "tag-grid"
 
@@ -31,15 +35,6 @@ DEPLOYMENT = Path(__file__).resolve().parents[2] / "deployments" / "tag-grid"
 def deployment_on(endpoint: str) -> Deployment:
     deployment = load_deployment(DEPLOYMENT)
     return msgspec.structs.replace(deployment, zenoh=msgspec.structs.replace(deployment.zenoh, connect=(endpoint,)))
-
-
-def wait_for(predicate, timeout: float = 10.0) -> bool:  # type: ignore[no-untyped-def]
-    deadline = time.monotonic() + timeout
-    while time.monotonic() < deadline:
-        if predicate():
-            return True
-        time.sleep(0.05)
-    return predicate()
 
 
 def trajectory(session: zenoh.Session, deployment: Deployment, terminal: str) -> list[list[float]]:

@@ -8,7 +8,6 @@ import subprocess
 import sys
 import threading
 import time
-from collections.abc import Callable
 from pathlib import Path
 
 import msgspec
@@ -25,17 +24,10 @@ from roomsense.protocol import codec
 from roomsense.protocol.deployment import Deployment, load_deployment
 from roomsense.protocol.messages import DetectedTag, LocationEstimate, Pose, TagList
 
+from ..support.waiting import eventually
+
 ROOT = Path(__file__).resolve().parents[2]
 DEPLOYMENT = ROOT / "deployments" / "tag-grid"
-
-
-def wait_for(predicate: Callable[[], bool], timeout: float = 10.0) -> bool:
-    deadline = time.monotonic() + timeout
-    while time.monotonic() < deadline:
-        if predicate():
-            return True
-        time.sleep(0.02)
-    return predicate()
 
 
 def deployment_on(endpoint: str) -> Deployment:
@@ -90,7 +82,7 @@ def test_terminal_taglists_come_back_as_estimates_and_poses(zenoh_endpoint: str)
                     terminal.scan_once(0.5)
                     truths.append(tuple(terminal.device.position))
                 assert terminal.wait_for_estimates(5)
-                assert wait_for(lambda: len(poses.items) >= 5 and len(estimates.items) >= 5)
+                assert eventually(lambda: len(poses.items) >= 5 and len(estimates.items) >= 5)
                 assert server.counters.estimates == 5
         finally:
             poses.close()
@@ -143,7 +135,7 @@ def test_malformed_taglist_samples_are_counted_and_skipped(zenoh_endpoint: str) 
                 client.put(keys.location("phone-1", "taglist"), b"not json")
                 client.put(keys.location("phone-1", "taglist"), msgspec.json.encode(square_taglist("phone-2")))
                 client.put(keys.location("phone-1", "taglist"), msgspec.json.encode(square_taglist("phone-1", 9)))
-                assert wait_for(lambda: len(estimates.items) == 1 and server.counters.taglists == 3)
+                assert eventually(lambda: len(estimates.items) == 1 and server.counters.taglists == 3)
                 assert server.counters.rejected == 2
         finally:
             estimates.close()
@@ -160,7 +152,7 @@ def test_user_based_terminal_publishes_its_own_pose(zenoh_endpoint: str) -> None
                 assert terminal.mode == "user"
                 for _ in range(3):
                     terminal.scan_once(1.0)
-            assert wait_for(lambda: len(poses.items) + terminal.failures >= 3)
+            assert eventually(lambda: len(poses.items) + terminal.failures >= 3)
         finally:
             poses.close()
     assert poses.items and all(p.estimator == "nls" and p.object == "tablet" for p in poses.items)
@@ -186,14 +178,14 @@ def test_cli_server_and_terminal_processes(zenoh_endpoint: str) -> None:
     try:
         with open_session(deployment) as app:
             alive = lambda: bool(list(app.liveliness().get(keys.agent("location", "main"), timeout=1)))  # noqa: E731
-            assert wait_for(alive, timeout=20)
+            assert eventually(alive, timeout=20)
             estimates = Collector(app, keys.location("phone-1", "estimate"), LocationEstimate)
             try:
                 terminal = _spawn(
                     "agent", "location", "-d", str(DEPLOYMENT), "-e", zenoh_endpoint, "-t", "phone-1", "--duration", "3"
                 )
                 assert terminal.wait(timeout=30) == 0
-                assert wait_for(lambda: len(estimates.items) >= 1)
+                assert eventually(lambda: len(estimates.items) >= 1)
                 estimate = request_estimate(app, keys, square_taglist("phone-1"))
                 assert estimate.x == pytest.approx(150.0)
             finally:
@@ -219,7 +211,7 @@ def test_msgpack_taglists_are_understood(zenoh_endpoint: str) -> None:
                 time.sleep(0.3)
                 taglist = square_taglist("phone-2", 4)
                 put_message(client, keys.location("phone-2", "taglist"), taglist, fmt="msgpack")
-                assert wait_for(lambda: len(estimates.items) == 1)
+                assert eventually(lambda: len(estimates.items) == 1)
                 replies = list(
                     client.get(
                         keys.location("estimate"),

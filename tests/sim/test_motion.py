@@ -15,6 +15,8 @@ from roomsense.protocol.deployment import MotionConfig, load_deployment, parse_d
 from roomsense.protocol.estimators import estimate
 from roomsense.protocol.messages import TagRead
 
+from ..support.rooms import cart
+
 ROOT = Path(__file__).resolve().parents[2]
 SMART_ROOM = ROOT / "deployments" / "smart-room"
 
@@ -32,23 +34,7 @@ class ManualClock:
 def deployment_with(motion: str, extra: str = ""):  # type: ignore[no-untyped-def]
     text = (SMART_ROOM / "deployment.toml").read_text()
     head, _, _ = text.partition("[[objects]]")
-    return parse_deployment(
-        head
-        + f"""
-{extra}
-[[objects]]
-id = "cart"
-a = 49.0
-b = 55.0
-readers = [
-  {{ id = "R1", offset = [20.5, -23.5] }},
-  {{ id = "R2", offset = [-20.5, -23.5] }},
-  {{ id = "R3", offset = [-20.5, 23.5] }},
-  {{ id = "R4", offset = [20.5, 23.5] }},
-]
-motion = {motion}
-"""
-    )
+    return parse_deployment(f"{head}\n{extra}\n{cart(motion=motion)}")
 
 
 def test_paper_routes_hold_the_papers_true_poses() -> None:

@@ -1,0 +1,1 @@
+"""Helpers shared by the test packages: waiting, deployment texts, roomsense child processes, scripted objects."""
