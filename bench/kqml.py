@@ -80,12 +80,10 @@ PYKQML_RUNNER = textwrap.dedent(
         started = time.perf_counter()
         reader = KQMLReader(io.BufferedReader(io.BytesIO(data)))
         out = []
-        try:
+        with contextlib.suppress(EOFError):
             while True:
                 reader.skip_whitespace()
                 out.append(reader.read_performative().to_string())
-        except EOFError:
-            pass
         times.append(time.perf_counter() - started)
     print(json.dumps({"times": times, "messages": len(out)}))
     """

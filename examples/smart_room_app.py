@@ -141,7 +141,7 @@ def main() -> int:
                 changed.wait(0.5)
                 changed.clear()
         except KeyboardInterrupt:
-            pass
+            print("stopped", flush=True)
         finally:
             subscriber.undeclare()
     return 0

@@ -11,6 +11,7 @@ that arrives when it is due, for work that is coalesced in time.
 
 from __future__ import annotations
 
+import contextlib
 import logging
 import threading
 import time
@@ -84,11 +85,9 @@ class BatchIngest:
             if queue:
                 items: list[Item] = []
                 popleft = queue.popleft
-                try:
+                with contextlib.suppress(IndexError):  # another thread may drain concurrently
                     for _ in range(min(len(queue), self._batch)):
                         items.append(popleft())
-                except IndexError:
-                    pass
                 try:
                     self._handler(items)
                 except Exception:

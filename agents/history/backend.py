@@ -82,7 +82,7 @@ class HistoryBackend(ABC):
 class SqlHistoryBackend(HistoryBackend):
     """The reads of the SQL backends, written once over the same two tables.
 
-    Queries are written with ``?`` placeholders; a backend whose driver wants
+    Queries are written with ``?`` parameter markers; a backend whose driver wants
     another style translates them in :meth:`_rows`. Readers get one connection
     per thread, made by :meth:`_connect_reader`; ``_writer`` is the one writer
     connection.

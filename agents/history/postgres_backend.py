@@ -58,7 +58,7 @@ class PostgresBackend(SqlHistoryBackend):
         return self._psycopg.connect(self.url, autocommit=True, connect_timeout=5)
 
     def _rows(self, sql: str, params: Sequence[Any] = ()) -> list[tuple[Any, ...]]:
-        """psycopg takes ``%s`` placeholders; the shared queries hold no other ``?`` or ``%``."""
+        """psycopg takes ``%s`` parameter markers; the shared queries hold no other ``?`` or ``%``."""
         with self._reader().cursor() as cur:
             cur.execute(sql.replace("?", "%s"), params)
             return cur.fetchall()

@@ -46,8 +46,8 @@ def parse_instant(text: str, now: float) -> float:
     try:
         seconds = float(value)
     except ValueError:
-        pass
-    else:
+        seconds = None
+    if seconds is not None:
         if not math.isfinite(seconds):
             raise TimeSyntaxError(f"time {text!r} is not finite")
         return seconds

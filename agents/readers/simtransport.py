@@ -108,11 +108,9 @@ class PtyTransport(Transport):
             return b""
         readable, writable, _ = select.select([master], [master] if self._out else [], [], timeout)
         if writable and self._out:
-            try:
+            with contextlib.suppress(BlockingIOError):
                 written = os.write(master, self._out)
                 del self._out[:written]
-            except BlockingIOError:
-                pass
         if readable:
             try:
                 return os.read(master, 4096)
@@ -183,12 +181,12 @@ class TcpTransport(Transport):
         if client in writable and self._out:
             try:
                 sent = client.send(self._out)
-                del self._out[:sent]
             except BlockingIOError:
-                pass
+                sent = 0
             except OSError:
                 self._drop_client()
                 return b""
+            del self._out[:sent]
         if client in readable:
             try:
                 data = client.recv(4096)

@@ -21,11 +21,11 @@ def main():
             reader.skip_whitespace()
             messages.append(reader.read_performative().to_string())
     except EOFError:
-        pass
+        print(json.dumps({"messages": messages, "count": len(messages)}), flush=True)
+        return
     except Exception as exc:
         print(json.dumps({"error": repr(exc), "count": len(messages)}), flush=True)
         sys.exit(1)
-    print(json.dumps({"messages": messages, "count": len(messages)}), flush=True)
 
 
 if __name__ == "__main__":
