@@ -3,7 +3,7 @@ VENV := .venv
 PY := $(VENV)/bin/python
 STAMP := $(VENV)/.installed
 
-.PHONY: run test test-slow lint bench clean
+.PHONY: run test lint bench clean
 
 $(STAMP): pyproject.toml setup.py
 	test -x $(PY) || $(PYTHON) -m venv $(VENV)
@@ -16,9 +16,6 @@ run: $(STAMP)
 
 test: $(STAMP)
 	$(VENV)/bin/pytest
-
-test-slow: $(STAMP)
-	$(VENV)/bin/pytest -m slow
 
 lint: $(STAMP)
 	$(VENV)/bin/ruff check .
