@@ -53,6 +53,33 @@ class StateReply(msgspec.Struct, forbid_unknown_fields=False):
 _state_reply = msgspec.json.Decoder(StateReply)
 
 
+def _untracked_copy(kind: type[msgspec.Struct]) -> type[msgspec.Struct]:
+    """``kind`` with the same name, fields, tag and validation, but not tracked by the garbage collector.
+
+    Live poses are decoded into it: at tens of thousands a second, tracked
+    structs cost the collector more than the decoding itself.
+    """
+    config = kind.__struct_config__
+    fields = [
+        (f.name, f.type) if f.default is msgspec.NODEFAULT else (f.name, f.type, f.default)
+        for f in msgspec.structs.fields(kind)
+    ]
+    return msgspec.defstruct(
+        kind.__name__,
+        fields,
+        tag=config.tag,
+        tag_field=config.tag_field,
+        forbid_unknown_fields=config.forbid_unknown_fields,
+        gc=False,
+        frozen=True,
+    )
+
+
+LivePose = _untracked_copy(Pose)
+OBJECT_CHANNEL = 50_000
+"""Samples of the object streams Zenoh may hold for the store before it holds the publishers back."""
+
+
 class HistoryAgent(ServiceAgent):
     """Stores what flows on the room's keys into ``backend`` and serves the history queryable."""
 
@@ -100,9 +127,16 @@ class HistoryAgent(ServiceAgent):
         self._query_worker = SampleWorker(self._answer, maxsize=1000, name="history-queries")
         keys = self.keys
         self._subscribers = [
-            session.declare_subscriber(key, self.ingest)
-            for key in (keys.object_pose("*"), keys.object_events("*"), keys.context_events(), keys.floor_events("*"))
+            session.declare_subscriber(key, self.ingest) for key in (keys.context_events(), keys.floor_events("*"))
         ]
+        # The object streams are the bulk: they skip the callback, and a full batch is committed by the thread
+        # that decoded it. Poses and events share one channel (objects/<id>/pose and …/events are all that is
+        # published there), so they are handled, and committed, in the order each object sent them: a kill
+        # between two commits leaves no hole below the last stored number.
+        self._object_subscriber = session.declare_subscriber(
+            f"{keys.prefix}/objects/*/*", zenoh.handlers.FifoChannel(OBJECT_CHANNEL)
+        )
+        self.ingest.pull(self._object_subscriber)
         self._queryable = session.declare_queryable(keys.history_queryable(), self._query_worker)
         self._backfiller = threading.Thread(target=self._backfill_loop, name="history-backfill", daemon=True)
         self._backfiller.start()
@@ -138,31 +172,45 @@ class HistoryAgent(ServiceAgent):
     # ---------------------------------------------------------------- ingest
 
     def _handle(self, items: list[Item]) -> None:
-        rows: list[Row] = []
-        for item in items:
-            row = self._row(item)
-            if row is not None:
-                rows.append(row)
+        """Decode, track sequence numbers, store; runs on the ingest's worker and on its object-stream puller."""
+        row_of = self._row
+        rows = [row for row in map(row_of, items) if row is not None]
         opened: list[str] = []
         with self._gaps_lock:
             see = self._gaps.see
+            tracked = self._gaps.objects
             for row in rows:
-                if (type(row) is PoseRow or row.stream == "object") and see(row.object, row.seq):
-                    opened.append(row.object)
-        self.writer.submit_many(rows)
-        for object_id in opened:
+                if type(row) is PoseRow:
+                    object_id, seq = row[0], row[1]
+                elif row.stream == "object":
+                    object_id, seq = row.object, row.seq
+                else:
+                    continue
+                gaps = tracked.get(object_id)
+                if gaps is not None and gaps.last is not None and seq == gaps.last + 1:
+                    gaps.last = seq  # the next number in order: no gap opens or closes
+                elif see(object_id, seq):
+                    opened.append(object_id)
+        self.writer.submit_many(rows, write_full=True)
+        for object_id in dict.fromkeys(opened):
             self.request_backfill(object_id)
 
     def _row(self, item: Item) -> Row | None:
         key = item.key
-        parts = key[self._prefix_len :].split("/")
+        path = key[self._prefix_len :]
         fmt = codec.format_of(item.encoding)
+        if path.startswith("objects/") and path.endswith("/pose") and path.count("/") == 2:  # the bulk, first
+            object_id = path[8:-5]
+            try:
+                pose = decode_from_object(item.payload, LivePose, fmt, object_id, "pose")
+            except DecodeError as exc:
+                self.garbage.count(key, "undecodable payload", str(exc))
+                return None
+            return pose_row(pose, self._json(item.payload, pose, fmt), item.arrival)
+        parts = path.split("/")
         try:
             if len(parts) == 3 and parts[0] == "objects":
                 object_id, stream = parts[1], parts[2]
-                if stream == "pose":
-                    pose = decode_from_object(item.payload, Pose, fmt, object_id, "pose")
-                    return pose_row(pose, self._json(item.payload, pose, fmt), item.arrival)
                 if stream == "events":
                     event = decode_from_object(item.payload, ObjectEvent, fmt, object_id, "event")
                     return event_row("object", object_id, event, self._json(item.payload, event, fmt), item.arrival)
@@ -311,6 +359,7 @@ class HistoryAgent(ServiceAgent):
             self._closing = True
             self._backfill_cond.notify()
         self._backfiller.join(5.0)
-        self.ingest.close()
+        self.ingest.close()  # stores what the object channel still holds before it goes
+        self._undeclare((self._object_subscriber,))
         self.writer.close()
         self._query_worker.close()

@@ -57,10 +57,14 @@ class EventRow(NamedTuple):
 Row = PoseRow | EventRow
 
 
-def pose_row(pose: Pose, payload: bytes, arrival: float) -> PoseRow:
-    return PoseRow(
-        pose.object, pose.seq, pose.time, arrival, pose.x, pose.y, pose.heading, pose.sigma_xy, pose.estimator, payload
-    )
+_new_tuple = tuple.__new__
+
+
+def pose_row(pose: Pose | Any, payload: bytes, arrival: float) -> PoseRow:
+    """The row of a pose (a :class:`Pose` or a struct with its fields), made without ``PoseRow``'s slow ``__new__``."""
+    p = pose
+    values = (p.object, p.seq, p.time, arrival, p.x, p.y, p.heading, p.sigma_xy, p.estimator, payload)
+    return _new_tuple(PoseRow, values)  # type: ignore[no-any-return]
 
 
 def event_ref(event: Any) -> str | None:

@@ -110,6 +110,9 @@ class BatchWriter(Generic[T]):
     item has waited ``batch_ms``; ``sink`` commits it (one transaction per
     batch). A failing sink is logged and counted, its batch is kept and
     retried on the next flush, so nothing accepted is dropped silently.
+    ``submit_many(items, write_full=True)`` commits a full batch on the calling
+    thread instead, which spares a busy producer the hand-off to the writer
+    thread (the two never run ``sink`` at the same time).
     """
 
     def __init__(
@@ -123,6 +126,7 @@ class BatchWriter(Generic[T]):
         self._pending: list[T] = []
         self._first_at = 0.0
         self._cond = threading.Condition()
+        self._sink_lock = threading.Lock()
         self._closed = False
         self.submitted = 0
         self.written = 0
@@ -142,7 +146,7 @@ class BatchWriter(Generic[T]):
             if first or len(self._pending) >= self.batch_rows:
                 self._cond.notify()
 
-    def submit_many(self, items: Sequence[T]) -> None:
+    def submit_many(self, items: Sequence[T], *, write_full: bool = False) -> None:
         if not items:
             return
         with self._cond:
@@ -151,8 +155,31 @@ class BatchWriter(Generic[T]):
                 self._first_at = time.monotonic()
             self._pending.extend(items)
             self.submitted += len(items)
-            if first or len(self._pending) >= self.batch_rows:
+            if write_full and len(self._pending) >= self.batch_rows:
+                batch, self._pending = self._pending, []
+            else:
+                if first or len(self._pending) >= self.batch_rows:
+                    self._cond.notify()
+                return
+        try:
+            self._write(batch)
+        except Exception:
+            log.exception("%s: writing %d rows failed; kept for the next try", self.name, len(batch))
+            with self._cond:
+                self._pending[:0] = batch
+                self._first_at = time.monotonic()
                 self._cond.notify()
+
+    def _write(self, batch: list[T]) -> None:
+        with self._sink_lock:
+            try:
+                self._sink(batch)
+            except Exception:
+                self.failures += 1
+                raise
+            with self._cond:
+                self.written += len(batch)
+                self.batches += 1
 
     @property
     def pending(self) -> int:
@@ -186,9 +213,8 @@ class BatchWriter(Generic[T]):
                     return
                 batch = taken
             try:
-                self._sink(batch)
+                self._write(batch)
             except Exception:
-                self.failures += 1
                 failed_in_a_row += 1
                 retry = batch
                 if self._closed and failed_in_a_row >= 3:
@@ -199,8 +225,6 @@ class BatchWriter(Generic[T]):
                 continue
             retry = []
             failed_in_a_row = 0
-            self.written += len(batch)
-            self.batches += 1
 
     def flush(self, timeout: float = 10.0) -> bool:
         """Wait until every item submitted so far has been handed to the sink; False on timeout."""

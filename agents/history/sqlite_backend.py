@@ -2,7 +2,9 @@
 
 from __future__ import annotations
 
+import logging
 import sqlite3
+import threading
 from collections.abc import Sequence
 from typing import Any
 
@@ -47,9 +49,19 @@ MIGRATIONS = [
 _INSERT_POSE = "INSERT OR IGNORE INTO poses VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?, ?)"
 _INSERT_EVENT = "INSERT OR IGNORE INTO events VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?)"
 
+log = logging.getLogger(__name__)
+
 
 class SqliteBackend(SqlHistoryBackend):
+    """Writes commit to the WAL only; a thread of the backend copies the WAL into the database (checkpoints).
+
+    SQLite would checkpoint inside the commit that fills the WAL, on the
+    writer's time; on its own connection and thread the copy runs beside
+    the writes (SQLite works without the interpreter lock meanwhile).
+    """
+
     trajectory_source = "poses INDEXED BY poses_trajectory"
+    checkpoint_every_s = 0.25
 
     def __init__(self, url: str, *, synchronous: str = "NORMAL") -> None:
         self.url = url
@@ -59,6 +71,33 @@ class SqliteBackend(SqlHistoryBackend):
         self._writer = open_sqlite(self.path, synchronous=synchronous)
         migrate(self._writer, MIGRATIONS)
         super().__init__()
+        self._writer.execute("PRAGMA wal_autocheckpoint=0")
+        self._checkpointer_conn = open_sqlite(self.path)
+        self._written = threading.Event()
+        self._closing = threading.Event()
+        self._checkpointer = threading.Thread(target=self._checkpoint_loop, name="history-checkpoint", daemon=True)
+        self._checkpointer.start()
+
+    def _checkpoint_loop(self) -> None:
+        conn = self._checkpointer_conn
+        while True:
+            self._written.wait()
+            if self._closing.is_set():
+                return
+            self._written.clear()
+            try:
+                conn.execute("PRAGMA wal_checkpoint(PASSIVE)").fetchall()
+            except sqlite3.Error as exc:
+                log.warning("%s: WAL checkpoint failed (retried after the next write): %s", self.path, exc)
+            if self._closing.wait(self.checkpoint_every_s):
+                return
+
+    def close(self) -> None:
+        self._closing.set()
+        self._written.set()
+        self._checkpointer.join(10.0)
+        self._checkpointer_conn.close()
+        super().close()
 
     def _connect_reader(self) -> sqlite3.Connection:
         return open_sqlite(self.path)
@@ -81,4 +120,5 @@ class SqliteBackend(SqlHistoryBackend):
             if conn.in_transaction:
                 conn.execute("ROLLBACK")
             raise BackendError(f"{self.path}: writing {len(rows)} rows failed: {exc}") from exc
+        self._written.set()
         return conn.total_changes - before
