@@ -16,39 +16,12 @@ from typing import Any
 
 import pytest
 
+from ..support.rooms import cart_room
 from .conftest import free_port
 
-DEPLOYMENT = """
-site = "lab"
-room = "kqml-room"
-[agent]
-scan_hz = 20.0
-[[carpets]]
-id = "main"
-pad_width = 60.0
-pad_height = 60.0
-tag_width = 8.5
-tag_height = 5.5
-pads_m = 5
-pads_n = 3
-columns = 7
-rows = 11
-layout = { pattern = "checkerboard", parity = 0 }
-[[objects]]
-id = "cart"
-a = 49.0
-b = 55.0
-readers = [
-  { id = "R1", offset = [20.5, -23.5] },
-  { id = "R2", offset = [-20.5, -23.5] },
-  { id = "R3", offset = [-20.5, 23.5] },
-  { id = "R4", offset = [20.5, 23.5] },
-]
-motion = { waypoints = [[80.0, 90.0, 0.0], [220.0, 90.0, 0.0]], speed_cm_s = 60.0, dwell_s = 0.5, seed = 7 }
-[[zones]]
-id = "left"
-polygon = [[0.0, 0.0], [150.0, 0.0], [150.0, 180.0], [0.0, 180.0]]
-"""
+DEPLOYMENT = cart_room(
+    "{ waypoints = [[80.0, 90.0, 0.0], [220.0, 90.0, 0.0]], speed_cm_s = 60.0, dwell_s = 0.5, seed = 7 }", scan_hz=20.0
+)
 
 POSE = re.compile(r"^\(pose cart (\S+) (\S+) (\S+)\)$")
 
