@@ -319,7 +319,9 @@ def stop_on_signals(stop: threading.Event) -> Iterator[threading.Event]:
     if threading.current_thread() is threading.main_thread():
 
         def _handler(_signum: int, _frame: Any) -> None:
-            stop.set()
+            # The handler runs in the main thread, which may hold ``stop``'s own lock at this
+            # instant (inside Event.wait): setting it here could deadlock, so another thread does.
+            threading.Thread(target=stop.set, name="stop-signal", daemon=True).start()
 
         for signum in (signal.SIGINT, signal.SIGTERM):
             previous[signum] = signal.signal(signum, _handler)
