@@ -22,7 +22,7 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 
 from .errors import FrameFormatError
-from .reject import Reject
+from .reject import ParserCounts, Reject
 
 MIN_FRAME_LEN = 5
 MAX_FRAME_LEN = 255
@@ -90,14 +90,6 @@ def decode_frame(raw: bytes) -> FeigFrame:
 
 def _crc_ok(candidate: bytes | bytearray) -> bool:
     return crc16_mcrf4xx(candidate[:-2]) == int.from_bytes(candidate[-2:], "little")
-
-
-@dataclass(slots=True)
-class ParserCounts:
-    frames: int = 0
-    bad_checksum: int = 0
-    truncated: int = 0
-    garbage_bytes: int = 0
 
 
 @dataclass(slots=True)

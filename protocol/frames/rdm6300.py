@@ -26,7 +26,7 @@ from dataclasses import dataclass, field
 from typing import Literal
 
 from .errors import FrameFormatError
-from .reject import Reject
+from .reject import ParserCounts, Reject
 
 STX = 0x02
 ETX = 0x03
@@ -98,14 +98,6 @@ def _uid_bytes(uid: str | bytes) -> bytes:
     if len(data) != 5:
         raise FrameFormatError(f"EM4100 id {uid!r} must be 10 hex digits, got {len(uid)}")
     return data
-
-
-@dataclass(slots=True)
-class ParserCounts:
-    frames: int = 0
-    bad_checksum: int = 0
-    truncated: int = 0
-    garbage_bytes: int = 0
 
 
 @dataclass(slots=True)

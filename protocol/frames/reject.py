@@ -15,3 +15,13 @@ class Reject:
     kind: RejectKind
     data: bytes
     reason: str = ""
+
+
+@dataclass(slots=True)
+class ParserCounts:
+    """What one parser has accepted and thrown away so far."""
+
+    frames: int = 0
+    bad_checksum: int = 0
+    truncated: int = 0
+    garbage_bytes: int = 0
