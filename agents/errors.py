@@ -1,9 +1,5 @@
-"""Exceptions raised by :mod:`roomsense.agents`."""
+"""Exceptions raised by :mod:`roomsense.agents` (moving to :mod:`roomsense.agents.runtime.errors`)."""
 
+from roomsense.agents.runtime.errors import AgentError, UsageError
 
-class AgentError(Exception):
-    """Base class of every error raised by roomsense.agents."""
-
-
-class UsageError(AgentError):
-    """A command line or option is wrong; the CLI prints it and exits with status 2."""
+__all__ = ["AgentError", "UsageError"]

@@ -8,7 +8,8 @@ from collections.abc import Callable, Sequence
 
 import zenoh
 
-from ..protocol.deployment import Deployment
+from roomsense.protocol.deployment import Deployment
+
 from .session import SessionError, router_config, run_until_signal
 
 

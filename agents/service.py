@@ -9,9 +9,10 @@ from typing import Any, ClassVar, Self
 
 import zenoh
 
-from ..protocol import codec
-from ..protocol.errors import DecodeError, KeyExprError
-from ..protocol.keys import Keys
+from roomsense.protocol import codec
+from roomsense.protocol.errors import DecodeError, KeyExprError
+from roomsense.protocol.keys import Keys
+
 from .context.params import query_params
 from .session import reply_error
 

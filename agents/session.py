@@ -28,10 +28,11 @@ from typing import Any
 import msgspec
 import zenoh
 
-from ..protocol import codec
-from ..protocol.deployment import Deployment, ZenohConfig
-from ..protocol.errors import DecodeError
-from ..protocol.keys import Keys
+from roomsense.protocol import codec
+from roomsense.protocol.deployment import Deployment, ZenohConfig
+from roomsense.protocol.errors import DecodeError
+from roomsense.protocol.keys import Keys
+
 from .errors import AgentError
 
 log = logging.getLogger(__name__)

@@ -65,9 +65,9 @@ def bench_objects(deployment, worker: int, count: int):  # type: ignore[no-untyp
 def publisher(worker: int, count: int, hz: float, seconds: float, endpoint: str, start, ready, results) -> None:  # type: ignore[no-untyped-def]
     from roomsense.agents.object.agent import ObjectAgent
     from roomsense.agents.object.estimation import make_estimator
+    from roomsense.agents.runtime.deployment import load_deployment
     from roomsense.agents.session import open_session, stamp
     from roomsense.agents.sim.motion import SimulatedObject
-    from roomsense.protocol.deployment import load_deployment
     from roomsense.protocol.messages import Scan
 
     deployment = load_deployment(DEPLOYMENT)

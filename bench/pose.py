@@ -18,8 +18,8 @@ from pathlib import Path
 
 import numpy as np
 
+from roomsense.agents.runtime.deployment import load_deployment
 from roomsense.agents.sim.carpet import CarpetPhysics, ReadPhysics, random_poses, simulate_scans
-from roomsense.protocol.deployment import load_deployment
 from roomsense.protocol.estimators import estimate, estimate_batch, layout_of
 from roomsense.protocol.messages import TagRead
 

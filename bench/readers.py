@@ -79,7 +79,7 @@ def bench_parsers() -> None:
 def serve_devices(link_dir: str, ready: multiprocessing.Queue, stop: multiprocessing.Event) -> None:  # type: ignore[type-arg]
     """Child process: an RDM6300 and a FEIG device on a pty and on TCP each, until ``stop``."""
     from roomsense.agents.readers.simdevice import FeigDevice, Rdm6300Device, SimTag
-    from roomsense.agents.readers.simtransport import PtyTransport, TcpTransport
+    from roomsense.agents.runtime.devices.transport import PtyTransport, TcpTransport
     from roomsense.protocol.messages import CarpetCell
 
     devices = {

@@ -28,8 +28,8 @@ import zenoh
 
 from roomsense.agents.floor.agent import find_floor
 from roomsense.agents.floor.registry import StudentRegistry, db_path
+from roomsense.agents.runtime.deployment import load_deployment
 from roomsense.agents.session import open_session, run_until_signal
-from roomsense.protocol.deployment import load_deployment
 from roomsense.protocol.floor.config import FloorConfig
 
 log = logging.getLogger("game_board")

@@ -7,11 +7,18 @@ read-only UIDs, the mobile objects with their readers, the zones, the floors
 and the tag grids. Decoding uses ``msgspec.toml`` with unknown fields
 forbidden; every error names the file and the path of the bad field, e.g.
 ``deployments/x/deployment.toml: $.objects[1].readers[2].offset: …``.
+
+This module only decodes text: reading the file and the tag-map CSV is the
+agents' side (:mod:`roomsense.agents.runtime.deployment`). Every relative path
+inside a deployment (TLS files, tag maps, secrets, databases, the student
+registry) is relative to the deployment's folder: :meth:`Deployment.resolve`
+and :meth:`Deployment.resolve_url` apply that one rule.
 """
 
 from __future__ import annotations
 
 import csv
+import io
 import math
 import re
 from pathlib import Path
@@ -268,46 +275,46 @@ class Deployment(_Config):
         raise ConfigError(f"no zone {zone_id!r} in the deployment", source=self.root)
 
     def resolve(self, relative: str) -> Path:
-        """A path named in the deployment, relative to its folder."""
+        """A path named in the deployment, relative to its folder (absolute paths stay as they are)."""
         path = Path(relative)
         return path if path.is_absolute() or not self.root else Path(self.root) / path
 
-    def tag_map(self) -> dict[str, CarpetCell]:
-        """UID → carpet cell, from ``tags`` and ``tag_map_file`` (CSV: uid,carpet,m,n,x,y)."""
-        mapping = {entry.uid.upper(): CarpetCell(*entry.cell, carpet=entry.carpet) for entry in self.tags}
-        if self.tag_map_file:
-            path = self.resolve(self.tag_map_file)
-            try:
-                with path.open(newline="") as handle:
-                    for line_no, row in enumerate(csv.reader(handle), 1):
-                        if not row or row[0].startswith("#") or row[0] == "uid":
-                            continue
-                        try:
-                            uid, carpet, m, n, x, y = row
-                            mapping[uid.strip().upper()] = CarpetCell(
-                                int(m), int(n), int(x), int(y), carpet=carpet.strip()
-                            )
-                        except ValueError as exc:
-                            raise ConfigError(
-                                f"line {line_no}: expected uid,carpet,m,n,x,y ({exc})", source=str(path)
-                            ) from None
-            except OSError as exc:
-                raise ConfigError(f"cannot read tag map: {exc}", source=str(path)) from None
-        return mapping
+    def resolve_url(self, url: str) -> str:
+        """A database URL named in the deployment, its relative file path resolved against the deployment's folder.
+
+        ``sqlite:///var/x.sqlite3`` (relative) becomes ``sqlite:///<folder>/var/x.sqlite3``; a plain relative
+        path is resolved the same way; ``sqlite:////abs``, ``postgresql://…`` and other URLs stay as they are.
+        """
+        if url.startswith("sqlite:///"):
+            rest = url[len("sqlite:///") :]
+            if not rest or rest.startswith("/") or rest == ":memory:":
+                return url
+            return f"sqlite:///{self.resolve(rest).as_posix()}"
+        if "://" in url or not url:
+            return url
+        return self.resolve(url).as_posix()
 
 
 DEPLOYMENT_FILE = "deployment.toml"
 
 
-def load_deployment(path: str | Path) -> Deployment:
-    """Load and validate a deployment folder (or its ``deployment.toml``)."""
-    path = Path(path)
-    file = path / DEPLOYMENT_FILE if path.is_dir() else path
-    try:
-        raw = file.read_bytes()
-    except OSError as exc:
-        raise ConfigError(f"cannot read deployment: {exc.strerror}", source=str(file)) from None
-    return parse_deployment(raw, source=str(file), root=str(file.parent))
+def parse_tag_map(text: str, *, source: str = "<tag map>") -> dict[str, CarpetCell]:
+    """UID → carpet cell from a tag-map CSV (``uid,carpet,m,n,x,y``; ``#`` comments and a header line skipped)."""
+    mapping: dict[str, CarpetCell] = {}
+    for line_no, row in enumerate(csv.reader(io.StringIO(text)), 1):
+        if not row or row[0].startswith("#") or row[0] == "uid":
+            continue
+        try:
+            uid, carpet, m, n, x, y = row
+            mapping[uid.strip().upper()] = CarpetCell(int(m), int(n), int(x), int(y), carpet=carpet.strip())
+        except ValueError as exc:
+            raise ConfigError(f"line {line_no}: expected uid,carpet,m,n,x,y ({exc})", source=source) from None
+    return mapping
+
+
+def inline_tag_map(deployment: Deployment) -> dict[str, CarpetCell]:
+    """UID → carpet cell from the deployment's own ``[[tags]]`` entries."""
+    return {entry.uid.upper(): CarpetCell(*entry.cell, carpet=entry.carpet) for entry in deployment.tags}
 
 
 def parse_deployment(raw: bytes | str, *, source: str = "<string>", root: str = "") -> Deployment:

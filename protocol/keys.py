@@ -22,6 +22,7 @@ from .errors import KeyExprError
 
 _CHUNK = re.compile(r"^[A-Za-z0-9_.\-]+$")
 AGENT_KINDS = ("object", "context", "history", "floor", "location", "kqml", "terminal")
+"""The kinds of roomsense's own agents; an agent of one's own may use any other valid chunk."""
 
 
 def check_chunk(value: str, what: str) -> str:
@@ -94,9 +95,7 @@ class Keys:
 
     # liveliness
     def agent(self, kind: str = "*", agent_id: str = "*") -> str:
-        if kind != "*" and kind not in AGENT_KINDS:
-            raise KeyExprError(f"agent kind {kind!r} is not one of {', '.join(AGENT_KINDS)}")
-        return f"{self.prefix}/agents/{kind}/{_id(agent_id, 'agent id')}"
+        return f"{self.prefix}/agents/{_id(kind, 'agent kind')}/{_id(agent_id, 'agent id')}"
 
     def agents_all(self) -> str:
         return f"{self.prefix}/agents/**"

@@ -14,8 +14,9 @@ import pkgutil
 import sys
 from collections.abc import Sequence
 
-from ...protocol.errors import ProtocolError
-from ..errors import AgentError
+from roomsense.agents.errors import AgentError
+from roomsense.protocol.errors import ProtocolError
+
 from .command import Command
 
 

@@ -7,10 +7,12 @@ import logging
 import threading
 import time
 
-from ...protocol.deployment import Deployment, load_deployment
-from ..context.agent import ContextAgent
-from ..errors import UsageError
-from ..session import open_session, overrides_from_args, stop_on_signals
+from roomsense.agents.context.agent import ContextAgent
+from roomsense.agents.errors import UsageError
+from roomsense.agents.runtime.deployment import load_deployment
+from roomsense.agents.session import open_session, overrides_from_args, stop_on_signals
+from roomsense.protocol.deployment import Deployment
+
 from .command import Command, add_deployment_flag, add_zenoh_flags
 
 log = logging.getLogger(__name__)
@@ -63,8 +65,8 @@ def _run(args: argparse.Namespace) -> int:
                 "context agent %s up: %d objects restored in %.3f s", args.id, restored, time.monotonic() - started
             )
             if serve_kqml:
-                from ..context.kqml_provider import ZenohContextProvider
-                from ..context.kqml_service import KqmlService
+                from roomsense.agents.context.kqml_provider import ZenohContextProvider
+                from roomsense.agents.context.kqml_service import KqmlService
 
                 provider = ZenohContextProvider(agent)
                 config = {"secret": _kqml_secret(deployment), "idle_timeout": deployment.kqml.idle_timeout_s}

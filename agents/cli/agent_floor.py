@@ -5,11 +5,12 @@ from __future__ import annotations
 import argparse
 import threading
 
-from ...protocol.deployment import load_deployment
-from ..errors import UsageError
-from ..floor.agent import FloorAgent, find_floor
-from ..floor.registry import StudentRegistry, db_path
-from ..session import AgentRuntime, overrides_from_args
+from roomsense.agents.errors import UsageError
+from roomsense.agents.floor.agent import FloorAgent, find_floor
+from roomsense.agents.floor.registry import StudentRegistry, db_path
+from roomsense.agents.runtime.deployment import load_deployment
+from roomsense.agents.session import AgentRuntime, overrides_from_args
+
 from .command import Command, add_deployment_flag, add_spec_overrides, add_zenoh_flags, parse_spec_overrides
 
 

@@ -7,10 +7,11 @@ import logging
 import threading
 import time
 
-from ...protocol.deployment import load_deployment
-from ..history.agent import HistoryAgent
-from ..history.backend import open_backend
-from ..session import open_session, overrides_from_args, stop_on_signals
+from roomsense.agents.history.agent import HistoryAgent
+from roomsense.agents.history.backend import open_backend
+from roomsense.agents.runtime.deployment import load_deployment
+from roomsense.agents.session import open_session, overrides_from_args, stop_on_signals
+
 from .command import Command, add_deployment_flag, add_zenoh_flags
 
 log = logging.getLogger(__name__)

@@ -8,13 +8,14 @@ import threading
 
 import msgspec
 
-from ...protocol.deployment import load_deployment
-from ...protocol.location.algorithms import ALGORITHMS
-from ..errors import UsageError
-from ..location.repository import find_terminal, load_estimator
-from ..location.server import LocationServer
-from ..location.terminal import TerminalAgent
-from ..session import AgentRuntime, declare_token, open_session, overrides_from_args, run_until_signal
+from roomsense.agents.errors import UsageError
+from roomsense.agents.location.repository import find_terminal, load_estimator
+from roomsense.agents.location.server import LocationServer
+from roomsense.agents.location.terminal import TerminalAgent
+from roomsense.agents.runtime.deployment import load_deployment
+from roomsense.agents.session import AgentRuntime, declare_token, open_session, overrides_from_args, run_until_signal
+from roomsense.protocol.location.algorithms import ALGORITHMS
+
 from .command import Command, add_deployment_flag, add_zenoh_flags
 
 

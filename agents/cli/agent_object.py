@@ -5,9 +5,10 @@ from __future__ import annotations
 import argparse
 import threading
 
-from ...protocol.deployment import load_deployment
-from ..object.runner import ObjectAgentOptions, run_object_agent
-from ..session import overrides_from_args, stop_on_signals
+from roomsense.agents.object.runner import ObjectAgentOptions, run_object_agent
+from roomsense.agents.runtime.deployment import load_deployment
+from roomsense.agents.session import overrides_from_args, stop_on_signals
+
 from .command import Command, add_deployment_flag, add_spec_overrides, add_zenoh_flags, parse_spec_overrides
 
 

@@ -6,7 +6,7 @@ import argparse
 from collections.abc import Callable
 from dataclasses import dataclass
 
-from ..errors import UsageError
+from roomsense.agents.errors import UsageError
 
 
 @dataclass(frozen=True)

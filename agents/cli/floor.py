@@ -10,17 +10,18 @@ from typing import Any
 
 import zenoh
 
-from ...protocol import codec
-from ...protocol.deployment import load_deployment
-from ...protocol.floor.latency import T_PC_SERIAL_COMM_MS, T_READER_MS, LatencyModel, split_tiles
-from ...protocol.floor.visits import TileVisits, tile_visits
-from ...protocol.keys import Keys
-from ...protocol.messages import FloorEvent, PlayerEntered, PlayerLeft
-from ..errors import UsageError
-from ..floor.agent import find_floor
-from ..floor.registry import StudentRegistry, db_path, student_id_for
-from ..floor.sim import FloorWorld, SimMaster
-from ..session import open_session, overrides_from_args, run_until_signal
+from roomsense.agents.errors import UsageError
+from roomsense.agents.floor.agent import find_floor
+from roomsense.agents.floor.registry import StudentRegistry, db_path, student_id_for
+from roomsense.agents.floor.sim import FloorWorld, SimMaster
+from roomsense.agents.runtime.deployment import load_deployment
+from roomsense.agents.session import open_session, overrides_from_args, run_until_signal
+from roomsense.protocol import codec
+from roomsense.protocol.floor.latency import T_PC_SERIAL_COMM_MS, T_READER_MS, LatencyModel, split_tiles
+from roomsense.protocol.floor.visits import TileVisits, tile_visits
+from roomsense.protocol.keys import Keys
+from roomsense.protocol.messages import FloorEvent, PlayerEntered, PlayerLeft
+
 from .command import Command, add_zenoh_flags
 
 DEFAULT_DEPLOYMENT = "deployments/e-playground"

@@ -12,13 +12,14 @@ import asyncio
 import os
 import sys
 
-from ...kqml.client import KqmlClient
-from ...kqml.errors import KqmlError
-from ...kqml.memory import MemoryProvider
-from ...kqml.message import Performative
-from ...kqml.server import KqmlServer
-from ...kqml.syntax import KqmlSyntaxError, Parser, loads
-from ..errors import UsageError
+from roomsense.agents.errors import UsageError
+from roomsense.kqml.client import KqmlClient
+from roomsense.kqml.errors import KqmlError
+from roomsense.kqml.memory import MemoryProvider
+from roomsense.kqml.message import Performative
+from roomsense.kqml.server import KqmlServer
+from roomsense.kqml.syntax import KqmlSyntaxError, Parser, loads
+
 from .command import Command
 
 _ENDS = {"subscribe": None, "stream-all": "eos"}

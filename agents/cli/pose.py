@@ -7,10 +7,11 @@ import re
 
 import msgspec
 
-from ...protocol.deployment import load_deployment
-from ...protocol.estimators import ESTIMATORS, NoFix, solve
-from ...protocol.messages import CarpetCell, Pose, TagRead
-from ..errors import UsageError
+from roomsense.agents.errors import UsageError
+from roomsense.agents.runtime.deployment import load_deployment, read_tag_map
+from roomsense.protocol.estimators import ESTIMATORS, NoFix, solve
+from roomsense.protocol.messages import CarpetCell, Pose, TagRead
+
 from .command import Command, add_deployment_flag
 
 _CELL = re.compile(r"^\s*(-?\d+)\s*,\s*(-?\d+)\s*,\s*(-?\d+)\s*,\s*(-?\d+)\s*$")
@@ -58,7 +59,7 @@ def _run(args: argparse.Namespace) -> int:
         carpet,
         reads,
         estimator=args.estimator,
-        tag_map=deployment.tag_map() if needs_map else None,
+        tag_map=read_tag_map(deployment) if needs_map else None,
         tolerance=args.tolerance,
     )
     if isinstance(result, NoFix):

@@ -13,9 +13,10 @@ import sys
 
 import zenoh
 
-from ...protocol.deployment import load_deployment
-from ..errors import UsageError
-from ..session import open_session, overrides_from_args
+from roomsense.agents.errors import UsageError
+from roomsense.agents.runtime.deployment import load_deployment
+from roomsense.agents.session import open_session, overrides_from_args
+
 from .command import Command, add_deployment_flag, add_zenoh_flags
 
 

@@ -18,13 +18,21 @@ from typing import Any
 
 import msgspec
 
-from ...protocol.deployment import load_deployment
-from ...protocol.messages import CarpetCell, TagRead
-from ..errors import UsageError
-from ..readers import ReaderDisconnected, ReaderDriver, ReaderTimeout, driver_class, known_drivers, open_reader
-from ..readers.simdevice import FAULTS, FaultPlan, FeigDevice, Rdm6300Device, Script, SimDevice, SimTag
-from ..readers.simtransport import PtyTransport, TcpTransport, Transport
-from ..session import stop_on_signals
+from roomsense.agents.errors import UsageError
+from roomsense.agents.readers import (
+    ReaderDisconnected,
+    ReaderDriver,
+    ReaderTimeout,
+    driver_class,
+    known_drivers,
+    open_reader,
+)
+from roomsense.agents.readers.simdevice import FAULTS, FaultPlan, FeigDevice, Rdm6300Device, Script, SimDevice, SimTag
+from roomsense.agents.runtime.deployment import load_deployment, read_tag_map
+from roomsense.agents.runtime.devices.transport import PtyTransport, TcpTransport, Transport
+from roomsense.agents.session import stop_on_signals
+from roomsense.protocol.messages import CarpetCell, TagRead
+
 from .command import Command
 
 _ABOUT: Mapping[str, tuple[str, str]] = {
@@ -145,7 +153,7 @@ def _run_scan(args: argparse.Namespace) -> int:
     carpet = ""
     if args.deployment:
         deployment = load_deployment(args.deployment)
-        tag_map = deployment.tag_map()
+        tag_map = read_tag_map(deployment)
         carpet = deployment.carpets[0].id if deployment.carpets else ""
     stop = threading.Event()
     with open_reader(args.spec, reader_id=args.reader_id, tag_map=tag_map, carpet=carpet) as reader:

@@ -4,8 +4,9 @@ from __future__ import annotations
 
 import argparse
 
-from ...protocol.deployment import load_deployment
-from ..router import router_endpoints, serve_router
+from roomsense.agents.router import router_endpoints, serve_router
+from roomsense.agents.runtime.deployment import load_deployment
+
 from .command import Command, add_deployment_flag
 
 

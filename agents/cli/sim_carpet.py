@@ -8,10 +8,11 @@ from typing import Any
 import msgspec
 import numpy as np
 
-from ...protocol.deployment import load_deployment
-from ..errors import UsageError
-from ..sim.carpet import ReadPhysics, random_sweep, replay
-from ..sim.motion import TEST1, TEST2
+from roomsense.agents.errors import UsageError
+from roomsense.agents.runtime.deployment import load_deployment
+from roomsense.agents.sim.carpet import ReadPhysics, random_sweep, replay
+from roomsense.agents.sim.motion import TEST1, TEST2
+
 from .command import Command, add_deployment_flag
 
 

@@ -6,7 +6,8 @@ import argparse
 import sys
 from pathlib import Path
 
-from ..sim.interference_figures import FIGURES, figure, run_figure, text_table, write_csv, write_png
+from roomsense.agents.sim.interference_figures import FIGURES, figure, run_figure, text_table, write_csv, write_png
+
 from .command import Command
 
 

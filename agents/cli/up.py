@@ -19,12 +19,14 @@ from pathlib import Path
 
 import zenoh
 
-from ...protocol import messages as m
-from ...protocol.deployment import Deployment, load_deployment
-from ..errors import UsageError
-from ..launcher import Launcher
-from ..router import open_router, router_endpoints
-from ..session import SampleWorker, open_session, stop_on_signals
+from roomsense.agents.errors import UsageError
+from roomsense.agents.router import open_router, router_endpoints
+from roomsense.agents.runtime.deployment import load_deployment
+from roomsense.agents.runtime.launcher import Launcher
+from roomsense.agents.session import SampleWorker, open_session, stop_on_signals
+from roomsense.protocol import messages as m
+from roomsense.protocol.deployment import Deployment
+
 from .command import Command
 from .watch import LinePrinter
 

@@ -18,10 +18,11 @@ from typing import Any, TextIO, Union
 
 import zenoh
 
-from ...protocol import messages as m
-from ...protocol.deployment import load_deployment
-from ...protocol.errors import DecodeError
-from ..session import SampleWorker, decode_sample, open_session, overrides_from_args, run_until_signal
+from roomsense.agents.runtime.deployment import load_deployment
+from roomsense.agents.session import SampleWorker, decode_sample, open_session, overrides_from_args, run_until_signal
+from roomsense.protocol import messages as m
+from roomsense.protocol.errors import DecodeError
+
 from .command import Command, add_deployment_flag, add_zenoh_flags
 
 log = logging.getLogger(__name__)

@@ -27,12 +27,13 @@ from typing import Any
 import msgspec
 import zenoh
 
-from ...protocol import codec
-from ...protocol.deployment import Deployment
-from ...protocol.errors import DecodeError, KeyExprError
-from ...protocol.messages import FloorEvent, ObjectEvent, Occupancy, Pose
-from ..service import ServiceAgent, decode_from_object
-from ..session import SampleWorker, declare_token, reply_json
+from roomsense.agents.service import ServiceAgent, decode_from_object
+from roomsense.agents.session import SampleWorker, declare_token, reply_json
+from roomsense.protocol import codec
+from roomsense.protocol.deployment import Deployment
+from roomsense.protocol.errors import DecodeError, KeyExprError
+from roomsense.protocol.messages import FloorEvent, ObjectEvent, Occupancy, Pose
+
 from .errors import QueryError
 from .garbage import GarbageCounter
 from .ingest import BatchIngest, Item

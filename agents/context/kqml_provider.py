@@ -34,12 +34,13 @@ import msgspec
 import numpy as np
 import zenoh
 
-from ...kqml.errors import FactRejected, ProviderError, UnknownPredicate
-from ...kqml.provider import Unwatch, WatchCallback
-from ...protocol.errors import KeyExprError
-from ...protocol.keys import check_chunk
-from ...protocol.messages import ObjectLifted, Pose
-from ..session import put_message, stamp
+from roomsense.agents.session import put_message, stamp
+from roomsense.kqml.errors import FactRejected, ProviderError, UnknownPredicate
+from roomsense.kqml.provider import Unwatch, WatchCallback
+from roomsense.protocol.errors import KeyExprError
+from roomsense.protocol.keys import check_chunk
+from roomsense.protocol.messages import ObjectLifted, Pose
+
 from .agent import ContextAgent
 
 PREDICATES = ("pose", "in-zone", "near", "facing", "on-tile", "location", "lost", "trajectory", "where-at")

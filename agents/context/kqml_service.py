@@ -7,8 +7,9 @@ import logging
 import threading
 from typing import Any
 
-from ...kqml.provider import ContextProvider
-from ...kqml.server import KqmlServer
+from roomsense.kqml.provider import ContextProvider
+from roomsense.kqml.server import KqmlServer
+
 from .errors import ContextError
 
 log = logging.getLogger(__name__)

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from typing import Any
 
-from ..session import parse_selector_params
+from roomsense.agents.session import parse_selector_params
 
 
 def query_params(query: Any) -> dict[str, str]:

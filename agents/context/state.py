@@ -37,8 +37,8 @@ from typing import Any
 import msgspec
 import numpy as np
 
-from ...protocol.deployment import ContextConfig, Deployment
-from ...protocol.messages import (
+from roomsense.protocol.deployment import ContextConfig, Deployment
+from roomsense.protocol.messages import (
     ContextEvent,
     FacingBegan,
     FacingEnded,
@@ -58,6 +58,7 @@ from ...protocol.messages import (
     ZoneEntered,
     ZoneLeft,
 )
+
 from .errors import ContextError, QueryError
 from .grid import BucketGrid
 from .zones import ZoneIndex, ZoneShape

@@ -24,13 +24,14 @@ from dataclasses import dataclass, field
 
 import zenoh
 
-from ...protocol.deployment import Deployment
-from ...protocol.floor.config import FloorConfig, MasterConfig
-from ...protocol.floor.frame import ErrorCode, TileReading
-from ...protocol.floor.latency import LatencyError
-from ...protocol.floor.tracker import OccupancyTracker, Transition
-from ...protocol.messages import Occupancy, PlayerEntered, PlayerLeft, TileOccupancy
-from ..session import put_message, reply_json, stamp
+from roomsense.agents.session import put_message, reply_json, stamp
+from roomsense.protocol.deployment import Deployment
+from roomsense.protocol.floor.config import FloorConfig, MasterConfig
+from roomsense.protocol.floor.frame import ErrorCode, TileReading
+from roomsense.protocol.floor.latency import LatencyError
+from roomsense.protocol.floor.tracker import OccupancyTracker, Transition
+from roomsense.protocol.messages import Occupancy, PlayerEntered, PlayerLeft, TileOccupancy
+
 from .errors import FloorError, MasterDisconnected
 from .master import MasterDriver, MasterStats
 from .registry import StudentRegistry

@@ -1,13 +1,13 @@
 """Exceptions of the floor package.
 
-Master-circuit errors are reader errors too (:mod:`roomsense.agents.readers.errors`), so code that
+Master-circuit errors are reader errors too (:mod:`roomsense.agents.runtime.devices.errors`), so code that
 handles any serial reader's failures handles a master's as well.
 """
 
 from __future__ import annotations
 
-from ..errors import AgentError
-from ..readers.errors import FrameError, ReaderDisconnected, ReaderError, ReaderTimeout
+from roomsense.agents.errors import AgentError
+from roomsense.agents.runtime.devices.errors import FrameError, ReaderDisconnected, ReaderError, ReaderTimeout
 
 
 class FloorError(AgentError):

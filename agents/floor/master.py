@@ -16,7 +16,15 @@ from dataclasses import dataclass, field
 
 import serial
 
-from ...protocol.floor.frame import ErrorCode, MasterFrameError, TileReading, check_w, decode_reply, encode_request
+from roomsense.protocol.floor.frame import (
+    ErrorCode,
+    MasterFrameError,
+    TileReading,
+    check_w,
+    decode_reply,
+    encode_request,
+)
+
 from .errors import MasterDisconnected, MasterGarbled, MasterTimeout
 
 log = logging.getLogger(__name__)

@@ -13,10 +13,11 @@ import threading
 from dataclasses import dataclass
 from pathlib import Path
 
-from ...protocol.floor.frame import normalize_tag
-from ...protocol.keys import check_chunk
-from ..history.errors import BackendError
-from ..history.sqlite import migrate, open_sqlite, sqlite_path
+from roomsense.agents.history.errors import BackendError
+from roomsense.agents.history.sqlite import migrate, open_sqlite, sqlite_path
+from roomsense.protocol.floor.frame import normalize_tag
+from roomsense.protocol.keys import check_chunk
+
 from .errors import RegistryError
 
 MIGRATIONS = (

@@ -25,9 +25,10 @@ from collections.abc import Callable, Iterable
 from dataclasses import dataclass
 from pathlib import Path
 
-from ...protocol.floor.frame import ErrorCode, TileReading, check_w, encode_reply, normalize_tag
-from ...protocol.floor.latency import T_PC_SERIAL_COMM_MS, LatencyModel
-from ..readers.simtransport import PtyTransport
+from roomsense.agents.runtime.devices.transport import PtyTransport
+from roomsense.protocol.floor.frame import ErrorCode, TileReading, check_w, encode_reply, normalize_tag
+from roomsense.protocol.floor.latency import T_PC_SERIAL_COMM_MS, LatencyModel
+
 from .errors import SimulationError
 
 # ---------------------------------------------------------------- the world
@@ -167,7 +168,7 @@ class _SlaveReader:
 class SimMaster:
     """One simulated master circuit answering on a pty (see the module docstring for the timing).
 
-    The pty is the reader package's :class:`~roomsense.agents.readers.simtransport.PtyTransport`:
+    The pty is the reader package's :class:`~roomsense.agents.runtime.devices.transport.PtyTransport`:
     drivers open :attr:`path`, a symlink (``link``, or one in a private temporary folder) to the
     current ``/dev/pts/N``. :meth:`stop` unplugs the device (drivers see an I/O error),
     :meth:`start` plugs it back in at the same path.

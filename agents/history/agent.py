@@ -20,14 +20,15 @@ from typing import Any
 import msgspec
 import zenoh
 
-from ...protocol import codec
-from ...protocol.deployment import Deployment
-from ...protocol.errors import DecodeError, KeyExprError
-from ...protocol.messages import ContextEvent, FloorEvent, ObjectEvent, Pose
-from ..context.garbage import GarbageCounter
-from ..context.ingest import BatchIngest, Item
-from ..service import ServiceAgent, decode_from_object
-from ..session import JSON_ENCODING, SampleWorker, declare_token
+from roomsense.agents.context.garbage import GarbageCounter
+from roomsense.agents.context.ingest import BatchIngest, Item
+from roomsense.agents.service import ServiceAgent, decode_from_object
+from roomsense.agents.session import JSON_ENCODING, SampleWorker, declare_token
+from roomsense.protocol import codec
+from roomsense.protocol.deployment import Deployment
+from roomsense.protocol.errors import DecodeError, KeyExprError
+from roomsense.protocol.messages import ContextEvent, FloorEvent, ObjectEvent, Pose
+
 from .backend import HistoryBackend
 from .errors import HistoryQueryError
 from .gaps import GapTracker

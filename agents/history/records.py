@@ -12,7 +12,7 @@ from __future__ import annotations
 
 from typing import Any, NamedTuple
 
-from ...protocol.messages import (
+from roomsense.protocol.messages import (
     FacingBegan,
     FacingEnded,
     PlayerEntered,

@@ -4,11 +4,12 @@ from __future__ import annotations
 
 import zenoh
 
-from ...protocol import codec
-from ...protocol.errors import DecodeError
-from ...protocol.keys import Keys
-from ...protocol.location.algorithms import check_algorithm
-from ...protocol.messages import LocationEstimate, TagList
+from roomsense.protocol import codec
+from roomsense.protocol.errors import DecodeError
+from roomsense.protocol.keys import Keys
+from roomsense.protocol.location.algorithms import check_algorithm
+from roomsense.protocol.messages import LocationEstimate, TagList
+
 from .errors import EstimateQueryError
 
 

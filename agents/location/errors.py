@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from ..errors import AgentError
+from roomsense.agents.errors import AgentError
 
 
 class LocationAgentError(AgentError):

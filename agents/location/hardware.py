@@ -11,9 +11,9 @@ from __future__ import annotations
 import logging
 import time
 
-from ...protocol.location.config import TerminalConfig
-from ...protocol.messages import DetectedTag, TagList
-from ..readers import ReaderError, open_reader
+from roomsense.agents.readers import ReaderError, open_reader
+from roomsense.protocol.location.config import TerminalConfig
+from roomsense.protocol.messages import DetectedTag, TagList
 
 log = logging.getLogger(__name__)
 

@@ -5,9 +5,9 @@ from __future__ import annotations
 import msgspec
 import zenoh
 
-from ...protocol.keys import Keys
-from ...protocol.messages import LocationEstimate, Pose
-from ..session import put_message, stamp
+from roomsense.agents.session import put_message, stamp
+from roomsense.protocol.keys import Keys
+from roomsense.protocol.messages import LocationEstimate, Pose
 
 TERMINAL_READER = "reader"
 

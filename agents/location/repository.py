@@ -2,11 +2,12 @@
 
 from __future__ import annotations
 
-from ...protocol.deployment import Deployment
-from ...protocol.location.config import TagGridConfig, TerminalConfig
-from ...protocol.location.estimator import LocationEstimator
-from ...protocol.location.repository import TagRepository
-from ...protocol.location.validate import validate_location
+from roomsense.protocol.deployment import Deployment
+from roomsense.protocol.location.config import TagGridConfig, TerminalConfig
+from roomsense.protocol.location.estimator import LocationEstimator
+from roomsense.protocol.location.repository import TagRepository
+from roomsense.protocol.location.validate import validate_location
+
 from .errors import LocationAgentError
 
 

@@ -16,14 +16,15 @@ from dataclasses import dataclass
 
 import zenoh
 
-from ...protocol import codec
-from ...protocol.deployment import Deployment
-from ...protocol.errors import ProtocolError
-from ...protocol.keys import check_chunk
-from ...protocol.location.algorithms import check_algorithm
-from ...protocol.location.estimator import LocationEstimator
-from ...protocol.messages import LocationEstimate, TagList
-from ..session import SampleWorker, decode_sample, parse_selector_params, reply_error
+from roomsense.agents.session import SampleWorker, decode_sample, parse_selector_params, reply_error
+from roomsense.protocol import codec
+from roomsense.protocol.deployment import Deployment
+from roomsense.protocol.errors import ProtocolError
+from roomsense.protocol.keys import check_chunk
+from roomsense.protocol.location.algorithms import check_algorithm
+from roomsense.protocol.location.estimator import LocationEstimator
+from roomsense.protocol.messages import LocationEstimate, TagList
+
 from .errors import LocationAgentError
 from .publish import publish_estimate, stamp_estimate
 from .repository import load_estimator

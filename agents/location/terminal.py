@@ -20,15 +20,16 @@ import msgspec
 import numpy as np
 import zenoh
 
-from ...protocol import codec
-from ...protocol.deployment import Deployment
-from ...protocol.errors import ProtocolError
-from ...protocol.location.config import TagGridConfig, TerminalConfig
-from ...protocol.location.estimator import LocationEstimator, path_loss_model
-from ...protocol.location.repository import TagRepository
-from ...protocol.messages import DetectedTag, LocationEstimate, TagList
-from ..session import SampleWorker, decode_sample, put_message, stamp
-from ..sim.interference import ReaderModel
+from roomsense.agents.session import SampleWorker, decode_sample, put_message, stamp
+from roomsense.protocol import codec
+from roomsense.protocol.deployment import Deployment
+from roomsense.protocol.errors import ProtocolError
+from roomsense.protocol.location.config import TagGridConfig, TerminalConfig
+from roomsense.protocol.location.estimator import LocationEstimator, path_loss_model
+from roomsense.protocol.location.readermodel import ReaderModel
+from roomsense.protocol.location.repository import TagRepository
+from roomsense.protocol.messages import DetectedTag, LocationEstimate, TagList
+
 from .errors import LocationAgentError
 from .hardware import ReaderTerminal
 from .publish import publish_estimate

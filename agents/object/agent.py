@@ -29,11 +29,12 @@ from typing import Any
 import msgspec
 import zenoh
 
-from ...protocol.deployment import ObjectAgentConfig, ObjectConfig
-from ...protocol.keys import Keys
-from ...protocol.messages import Pose, ReaderDown, ReaderUp, Scan
-from ..errors import AgentError
-from ..session import declare_token, parse_selector_params, put_message, reply_error, reply_json, stamp
+from roomsense.agents.errors import AgentError
+from roomsense.agents.session import declare_token, parse_selector_params, put_message, reply_error, reply_json, stamp
+from roomsense.protocol.deployment import ObjectAgentConfig, ObjectConfig
+from roomsense.protocol.keys import Keys
+from roomsense.protocol.messages import Pose, ReaderDown, ReaderUp, Scan
+
 from .detector import EventDetector, turn_between
 from .pool import ReaderChange
 from .ring import StateRing

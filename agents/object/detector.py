@@ -30,7 +30,7 @@ from collections import deque
 from dataclasses import dataclass, field
 from typing import Any
 
-from ...protocol.messages import ObjectAppeared, ObjectLifted, ObjectMoved, ObjectPlaced, Pose
+from roomsense.protocol.messages import ObjectAppeared, ObjectLifted, ObjectMoved, ObjectPlaced, Pose
 
 
 def turn_between(a: float | None, b: float | None) -> float:

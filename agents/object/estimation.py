@@ -2,9 +2,11 @@
 
 from __future__ import annotations
 
-from ...protocol.deployment import Deployment, ObjectConfig
-from ...protocol.estimators import ESTIMATORS, estimate
-from ...protocol.messages import Pose, Scan
+from roomsense.agents.runtime.deployment import read_tag_map
+from roomsense.protocol.deployment import Deployment, ObjectConfig
+from roomsense.protocol.estimators import ESTIMATORS, estimate
+from roomsense.protocol.messages import Pose, Scan
+
 from .agent import Estimator, ObjectAgentError
 
 
@@ -17,7 +19,7 @@ def make_estimator(deployment: Deployment, obj: ObjectConfig, name: str) -> Esti
     if name not in ESTIMATORS:
         raise ObjectAgentError(f"unknown estimator {name!r} for object {obj.id!r} (known: {', '.join(ESTIMATORS)})")
     carpet = deployment.carpet(obj.carpet)
-    tag_map = deployment.tag_map() or None
+    tag_map = read_tag_map(deployment) or None
     room = deployment.room
 
     def estimate_scan(scan: Scan) -> Pose | None:

@@ -17,8 +17,9 @@ from __future__ import annotations
 import logging
 from typing import Any
 
-from ...kqml.reporter import KqmlReporter
-from ...protocol.messages import ObjectAppeared, ObjectLifted, ObjectMoved, ObjectPlaced
+from roomsense.kqml.reporter import KqmlReporter
+from roomsense.protocol.messages import ObjectAppeared, ObjectLifted, ObjectMoved, ObjectPlaced
+
 from .agent import ObjectAgentError
 
 log = logging.getLogger(__name__)

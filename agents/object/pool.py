@@ -18,8 +18,8 @@ from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from typing import Any, Protocol
 
-from ...protocol.messages import TagRead
-from ..readers.errors import ReaderTimeout
+from roomsense.agents.runtime.devices.errors import ReaderTimeout
+from roomsense.protocol.messages import TagRead
 
 log = logging.getLogger(__name__)
 

@@ -6,7 +6,7 @@ import threading
 from collections import deque
 from typing import Any
 
-from ...protocol.messages import Pose
+from roomsense.protocol.messages import Pose
 
 
 class StateRing:

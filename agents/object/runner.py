@@ -9,9 +9,11 @@ from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
-from ...protocol.deployment import Deployment, ObjectConfig
-from ...protocol.messages import Scan
-from ..session import open_session, stamp
+from roomsense.agents.runtime.deployment import read_tag_map
+from roomsense.agents.session import open_session, stamp
+from roomsense.protocol.deployment import Deployment, ObjectConfig
+from roomsense.protocol.messages import Scan
+
 from .agent import ObjectAgent, ObjectAgentError
 from .estimation import make_estimator
 from .kqml_report import EventReporter
@@ -57,9 +59,9 @@ def open_readers(
     the second result (id → reason): the agent starts with it down and keeps
     reopening it. A bad spec is an error.
     """
-    from ..readers import ReaderDisconnected, open_reader
+    from roomsense.agents.readers import ReaderDisconnected, open_reader
 
-    tag_map = deployment.tag_map() or None
+    tag_map = read_tag_map(deployment) or None
     simulated: Any = None
     opened: list[tuple[str, Reader]] = []
     down: dict[str, str] = {}
@@ -68,7 +70,7 @@ def open_readers(
             source: Callable[[], Any] | None = None
             if spec.startswith("sim:"):
                 if simulated is None:
-                    from ..sim.motion import SimulatedObject
+                    from roomsense.agents.sim.motion import SimulatedObject
 
                     simulated = SimulatedObject(deployment, obj)
                 source = _bind_reader(simulated, reader_id)

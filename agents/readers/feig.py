@@ -22,6 +22,8 @@ from collections.abc import Mapping
 
 import serial
 
+from roomsense.agents.runtime.devices.errors import FrameError, ReaderCommandError, ReaderSpecError, ReaderTimeout
+from roomsense.agents.runtime.devices.reader import ReaderDriver, read_some
 from roomsense.protocol.frames.errors import FrameFormatError
 from roomsense.protocol.frames.feig import BAUD, BROADCAST_ADDRESS, FeigFrame, FeigFrameParser
 from roomsense.protocol.frames.feig_iso import (
@@ -36,9 +38,6 @@ from roomsense.protocol.frames.feig_iso import (
 )
 from roomsense.protocol.frames.tagmemory import CELL_BLOCK, decode_cell_block, encode_cell_block
 from roomsense.protocol.messages import CarpetCell, TagRead
-
-from .base import ReaderDriver, read_some
-from .errors import FrameError, ReaderCommandError, ReaderSpecError, ReaderTimeout
 
 _PARITIES = {"E": serial.PARITY_EVEN, "N": serial.PARITY_NONE, "O": serial.PARITY_ODD}
 

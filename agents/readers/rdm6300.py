@@ -7,11 +7,10 @@ from collections.abc import Mapping
 
 import serial
 
+from roomsense.agents.runtime.devices.errors import ReaderSpecError
+from roomsense.agents.runtime.devices.reader import ReaderDriver, read_some
 from roomsense.protocol.frames.rdm6300 import BAUD, Rdm6300Frame, Rdm6300Parser
 from roomsense.protocol.messages import TagRead
-
-from .base import ReaderDriver, read_some
-from .errors import ReaderSpecError
 
 
 class Rdm6300Reader(ReaderDriver):

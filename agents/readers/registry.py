@@ -27,10 +27,10 @@ from dataclasses import dataclass, field
 from typing import Any
 from urllib.parse import parse_qsl, urlencode
 
+from roomsense.agents.runtime.devices.errors import ReaderSpecError
+from roomsense.agents.runtime.devices.reader import ReaderDriver
 from roomsense.protocol.messages import CarpetCell
 
-from .base import ReaderDriver
-from .errors import ReaderSpecError
 from .feig import FeigReader
 from .rdm6300 import Rdm6300Reader
 from .sim import ReadSource, SimReader

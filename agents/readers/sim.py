@@ -7,10 +7,9 @@ from collections.abc import Callable, Mapping
 import msgspec
 import serial
 
+from roomsense.agents.runtime.devices.errors import ReaderDisconnected, ReaderSpecError
+from roomsense.agents.runtime.devices.reader import ReaderDriver
 from roomsense.protocol.messages import CarpetCell, TagRead
-
-from .base import ReaderDriver
-from .errors import ReaderDisconnected, ReaderSpecError
 
 ReadSource = Callable[[], TagRead | None]
 

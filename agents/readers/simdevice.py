@@ -19,6 +19,7 @@ from collections.abc import Callable, Iterable, Mapping, Sequence
 from dataclasses import asdict, dataclass, field
 from typing import Literal
 
+from roomsense.agents.runtime.devices.transport import Transport
 from roomsense.protocol.frames import rdm6300 as rdm
 from roomsense.protocol.frames.errors import FrameFormatError
 from roomsense.protocol.frames.feig import BROADCAST_ADDRESS, FeigFrame, FeigFrameParser
@@ -39,8 +40,6 @@ from roomsense.protocol.frames.feig_iso import (
 )
 from roomsense.protocol.frames.tagmemory import CELL_BLOCK, CELL_BLOCK_SIZE, encode_cell_block
 from roomsense.protocol.messages import CarpetCell
-
-from .simtransport import Transport
 
 Fault = Literal["checksum", "truncated", "garbage"]
 FAULTS: tuple[Fault, ...] = ("checksum", "truncated", "garbage")

@@ -1,6 +1,6 @@
 """Simulated physics and motion: carpets, scripted objects, interference, for tests, demos and sweeps."""
 
-from ..errors import AgentError
+from roomsense.agents.errors import AgentError
 
 
 class SimError(AgentError, ValueError):

@@ -34,9 +34,10 @@ from typing import Any
 
 import numpy as np
 
-from ...protocol.deployment import Carpet, MotionConfig, ObjectConfig
-from ...protocol.estimators import ESTIMATORS, NO_FIX, SINGLE, BatchPoses, estimate_batch, layout_of
-from ...protocol.geometry import CarpetFrame, TagTable, tag_table
+from roomsense.protocol.deployment import Carpet, MotionConfig, ObjectConfig
+from roomsense.protocol.estimators import ESTIMATORS, NO_FIX, SINGLE, BatchPoses, estimate_batch, layout_of
+from roomsense.protocol.geometry import CarpetFrame, TagTable, tag_table
+
 from . import SimError
 
 BUCKET_CM = 4.0

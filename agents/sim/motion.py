@@ -22,10 +22,12 @@ from collections.abc import Callable, Sequence
 
 import numpy as np
 
-from ...protocol.deployment import Carpet, Deployment, MotionConfig, ObjectConfig
-from ...protocol.estimators.layout import layout_of
-from ...protocol.geometry import CarpetFrame
-from ...protocol.messages import TagRead
+from roomsense.agents.runtime.deployment import read_tag_map
+from roomsense.protocol.deployment import Carpet, Deployment, MotionConfig, ObjectConfig
+from roomsense.protocol.estimators.layout import layout_of
+from roomsense.protocol.geometry import CarpetFrame
+from roomsense.protocol.messages import TagRead
+
 from . import SimError
 from .carpet import CarpetPhysics, ReadPhysics
 
@@ -147,7 +149,7 @@ class SimulatedObject:
         self._rng = np.random.default_rng(config.seed)
         self._lock = threading.Lock()
         uids: dict[tuple[int, int, int, int], str] = {}
-        for uid, cell in deployment.tag_map().items():
+        for uid, cell in read_tag_map(deployment).items():
             if not cell.carpet or cell.carpet == self.carpet.id:
                 uids[(cell.m, cell.n, cell.x, cell.y)] = uid
         self._uids = uids

@@ -7,9 +7,10 @@ from typing import Literal
 
 import numpy as np
 
-from ..deployment import Carpet, ObjectConfig
-from ..geometry import tag_centres
-from ..messages import CarpetCell, Pose, TagRead
+from roomsense.protocol.deployment import Carpet, ObjectConfig
+from roomsense.protocol.geometry import tag_centres
+from roomsense.protocol.messages import CarpetCell, Pose, TagRead
+
 from .batch import BatchPoses, paper_batch, rigid_batch
 from .layout import CarpetInfo, carpet_info, layout_of
 from .paper import solve_paper

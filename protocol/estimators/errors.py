@@ -7,7 +7,7 @@ These exceptions mean the input itself is wrong.
 
 from __future__ import annotations
 
-from ..errors import EstimationError, GeometryError
+from roomsense.protocol.errors import EstimationError, GeometryError
 
 
 class BadReadError(EstimationError, ValueError):

@@ -7,8 +7,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..deployment import Carpet, ObjectConfig
-from ..geometry import CarpetFrame, Quantization, quantization
+from roomsense.protocol.deployment import Carpet, ObjectConfig
+from roomsense.protocol.geometry import CarpetFrame, Quantization, quantization
 
 FRONT_DEG: dict[str, float] = {"+x": 0.0, "+y": 90.0, "-x": 180.0, "-y": 270.0}
 """The object-frame angle of the axis the heading points along, per ``ObjectConfig.front``."""

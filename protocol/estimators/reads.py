@@ -5,8 +5,9 @@ from __future__ import annotations
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 
-from ..geometry import CellOutOfRange, check_cell, tag_centre
-from ..messages import CarpetCell, TagRead
+from roomsense.protocol.geometry import CellOutOfRange, check_cell, tag_centre
+from roomsense.protocol.messages import CarpetCell, TagRead
+
 from .errors import BadCellError, BadReadError, DuplicateReadError, UnknownReaderError, UnknownTagError
 from .layout import CarpetInfo, ReaderLayout
 

@@ -6,8 +6,9 @@ from collections.abc import Callable
 
 import msgspec
 
-from ..configbase import ConfigStruct, Point
-from ..keys import check_chunk
+from roomsense.protocol.configbase import ConfigStruct, Point
+from roomsense.protocol.keys import check_chunk
+
 from .frame import MIN_W, normalize_tag
 from .latency import T_PC_SERIAL_COMM_MS, LatencyModel
 

@@ -28,7 +28,7 @@ from __future__ import annotations
 import enum
 from dataclasses import dataclass
 
-from ..errors import ProtocolError
+from roomsense.protocol.errors import ProtocolError
 
 MIN_W = 13
 ERROR_MARKER = 0xFF

@@ -18,7 +18,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
-from ..errors import ProtocolError
+from roomsense.protocol.errors import ProtocolError
 
 T_READER_MS = 100.0
 """RDM6300 decoding time, eq. (1): the soonest a reader can produce a new reading."""

@@ -5,7 +5,7 @@ from __future__ import annotations
 from collections.abc import Iterable
 from dataclasses import dataclass, field
 
-from ..messages import PlayerEntered, PlayerLeft
+from roomsense.protocol.messages import PlayerEntered, PlayerLeft
 
 
 @dataclass(slots=True)

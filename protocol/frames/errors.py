@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from ..errors import ProtocolError
+from roomsense.protocol.errors import ProtocolError
 
 
 class FrameFormatError(ProtocolError, ValueError):

@@ -39,7 +39,8 @@ from __future__ import annotations
 from collections.abc import Sequence
 from dataclasses import dataclass
 
-from ..messages import CarpetCell
+from roomsense.protocol.messages import CarpetCell
+
 from .errors import FrameFormatError
 from .feig import FeigFrame, encode_frame
 from .tagmemory import encode_cell_block

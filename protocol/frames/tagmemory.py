@@ -14,7 +14,8 @@ so the layout round-trips whatever the transponder's on-air byte order is.
 
 from __future__ import annotations
 
-from ..messages import CarpetCell
+from roomsense.protocol.messages import CarpetCell
+
 from .errors import FrameFormatError
 
 CELL_BLOCK = 0

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from typing import Literal
 
-from ..configbase import ConfigStruct, Point
+from roomsense.protocol.configbase import ConfigStruct, Point
 
 
 class PathLossConfig(ConfigStruct):

@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from ..errors import EstimationError, ProtocolError
+from roomsense.protocol.errors import EstimationError, ProtocolError
 
 
 class LocationError(ProtocolError):

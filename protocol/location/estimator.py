@@ -15,7 +15,8 @@ from collections.abc import Mapping
 import msgspec
 import numpy as np
 
-from ..messages import LocationEstimate, TagList
+from roomsense.protocol.messages import LocationEstimate, TagList
+
 from .algorithms import (
     check_algorithm,
     multilateration_batch,

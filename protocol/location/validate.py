@@ -4,8 +4,9 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 
-from ..errors import ConfigError, KeyExprError
-from ..keys import check_chunk
+from roomsense.protocol.errors import ConfigError, KeyExprError
+from roomsense.protocol.keys import check_chunk
+
 from .config import TagGridConfig, TerminalConfig
 
 RESERVED_TERMINAL_IDS = frozenset({"estimate"})

@@ -12,7 +12,7 @@ import zenoh
 
 from roomsense.agents.object.runner import ObjectAgentOptions, run_object_agent
 from roomsense.agents.readers.simdevice import Rdm6300Device, SimTag
-from roomsense.agents.readers.simtransport import PtyTransport
+from roomsense.agents.runtime.devices.transport import PtyTransport
 from roomsense.agents.session import decode_sample, open_session
 from roomsense.agents.sim.motion import SimulatedObject
 from roomsense.protocol.deployment import parse_deployment

@@ -7,7 +7,7 @@ import time
 from functools import partial
 from pathlib import Path
 
-from roomsense.agents.launcher import Launcher, child_main, cli_command
+from roomsense.agents.runtime.launcher import Launcher, child_main, cli_command
 
 from ..conftest import free_port
 from ..support.waiting import eventually

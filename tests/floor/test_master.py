@@ -10,7 +10,7 @@ import pytest
 from roomsense.agents.floor.errors import MasterDisconnected, MasterGarbled, MasterTimeout
 from roomsense.agents.floor.master import MasterDriver
 from roomsense.agents.floor.sim import FloorWorld, SimMaster
-from roomsense.agents.readers.errors import FrameError, ReaderTimeout
+from roomsense.agents.runtime.devices.errors import FrameError, ReaderTimeout
 from roomsense.protocol.floor.frame import ErrorCode, TileReading
 from roomsense.protocol.floor.latency import LatencyModel
 from roomsense.protocol.floor.tracker import OccupancyTracker

@@ -8,7 +8,8 @@ from pathlib import Path
 import pytest
 
 from roomsense.agents.cli import main
-from roomsense.protocol.deployment import load_deployment, parse_deployment
+from roomsense.agents.runtime.deployment import load_deployment
+from roomsense.protocol.deployment import parse_deployment
 from roomsense.protocol.errors import ConfigError
 
 ROOT = Path(__file__).resolve().parents[2]

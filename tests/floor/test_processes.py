@@ -6,7 +6,7 @@ from pathlib import Path
 
 import zenoh
 
-from roomsense.protocol.deployment import load_deployment
+from roomsense.agents.runtime.deployment import load_deployment
 from roomsense.protocol.messages import FloorEvent, Occupancy, PlayerEntered
 
 from ..support.waiting import wait_for

@@ -22,10 +22,10 @@ from roomsense.agents.cli.floor import student_report
 from roomsense.agents.floor.agent import FloorAgent, find_floor
 from roomsense.agents.floor.registry import StudentRegistry
 from roomsense.agents.floor.sim import FloorWorld
+from roomsense.agents.runtime.deployment import load_deployment
 from roomsense.agents.session import open_session
 from roomsense.kqml.client import KqmlClient
 from roomsense.kqml.errors import KqmlError
-from roomsense.protocol.deployment import load_deployment
 from roomsense.protocol.messages import FloorEvent, PlayerEntered
 
 from ..conftest import free_port

@@ -14,7 +14,8 @@ from typing import Any
 
 import zenoh
 
-from roomsense.protocol.deployment import Deployment, load_deployment
+from roomsense.agents.runtime.deployment import load_deployment
+from roomsense.protocol.deployment import Deployment
 
 from ..support.processes import kill_if_running, start_logged, start_object_agent, terminate_all
 from ..support.rooms import CARPET, cart

@@ -8,13 +8,14 @@ import pytest
 
 from roomsense.agents.location.repository import find_terminal, grid_of_terminal, load_estimator
 from roomsense.agents.location.terminal import SimulatedTerminal
-from roomsense.agents.sim.interference import ReaderModel
-from roomsense.protocol.deployment import load_deployment, parse_deployment
+from roomsense.agents.runtime.deployment import load_deployment
+from roomsense.protocol.deployment import parse_deployment
 from roomsense.protocol.errors import ConfigError
 from roomsense.protocol.location.config import TagGridConfig
 from roomsense.protocol.location.errors import NoTagsError, RepositoryError
 from roomsense.protocol.location.estimator import LocationEstimator
 from roomsense.protocol.location.pathloss import PathLossModel
+from roomsense.protocol.location.readermodel import ReaderModel
 from roomsense.protocol.location.repository import TagRepository, grid_positions, parse_tag_csv
 from roomsense.protocol.messages import DetectedTag, TagList
 

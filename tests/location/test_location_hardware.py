@@ -10,7 +10,7 @@ from roomsense.agents.location.repository import find_terminal
 from roomsense.agents.location.server import LocationServer
 from roomsense.agents.location.terminal import TerminalAgent
 from roomsense.agents.readers.simdevice import Rdm6300Device, SimTag
-from roomsense.agents.readers.simtransport import PtyTransport
+from roomsense.agents.runtime.devices.transport import PtyTransport
 from roomsense.agents.session import SampleWorker, decode_sample, open_session
 from roomsense.protocol.deployment import parse_deployment
 from roomsense.protocol.messages import LocationEstimate

@@ -20,9 +20,10 @@ from roomsense.agents.history.backend import open_backend
 from roomsense.agents.location.repository import find_terminal
 from roomsense.agents.location.server import LocationServer
 from roomsense.agents.location.terminal import TerminalAgent
+from roomsense.agents.runtime.deployment import load_deployment
 from roomsense.agents.session import open_session
 from roomsense.kqml.client import KqmlClient
-from roomsense.protocol.deployment import Deployment, load_deployment
+from roomsense.protocol.deployment import Deployment
 
 from ..conftest import free_port
 from ..support.waiting import eventually

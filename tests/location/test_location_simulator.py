@@ -8,8 +8,9 @@ import itertools
 import numpy as np
 import pytest
 
-from roomsense.agents.sim.interference import ReaderModel, SimParams, SimulationError, simulate
+from roomsense.agents.sim.interference import SimParams, SimulationError, simulate
 from roomsense.agents.sim.interference_figures import FIGURES, figure, run_figure, text_table, write_csv
+from roomsense.protocol.location.readermodel import ReaderModel
 
 RUNS = 1500
 

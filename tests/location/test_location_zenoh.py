@@ -19,9 +19,10 @@ from roomsense.agents.location.errors import EstimateQueryError
 from roomsense.agents.location.repository import find_terminal
 from roomsense.agents.location.server import LocationServer
 from roomsense.agents.location.terminal import TerminalAgent
+from roomsense.agents.runtime.deployment import load_deployment
 from roomsense.agents.session import SampleWorker, decode_sample, open_session, put_message
 from roomsense.protocol import codec
-from roomsense.protocol.deployment import Deployment, load_deployment
+from roomsense.protocol.deployment import Deployment
 from roomsense.protocol.messages import DetectedTag, LocationEstimate, Pose, TagList
 
 from ..support.waiting import eventually

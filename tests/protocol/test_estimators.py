@@ -11,8 +11,9 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
+from roomsense.agents.runtime.deployment import load_deployment
 from roomsense.protocol.codec import decode, encode
-from roomsense.protocol.deployment import ObjectConfig, ReaderConfig, load_deployment
+from roomsense.protocol.deployment import ObjectConfig, ReaderConfig
 from roomsense.protocol.errors import EstimationError, GeometryError
 from roomsense.protocol.estimators import (
     BadCellError,

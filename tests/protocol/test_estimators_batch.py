@@ -8,7 +8,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from roomsense.protocol.deployment import ObjectConfig, ReaderConfig, load_deployment
+from roomsense.agents.runtime.deployment import load_deployment
+from roomsense.protocol.deployment import ObjectConfig, ReaderConfig
 from roomsense.protocol.estimators import (
     FIX,
     NO_FIX,

@@ -11,7 +11,8 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from roomsense.protocol.deployment import Carpet, load_deployment
+from roomsense.agents.runtime.deployment import load_deployment
+from roomsense.protocol.deployment import Carpet
 from roomsense.protocol.errors import GeometryError
 from roomsense.protocol.geometry import (
     CarpetFrame,

@@ -8,7 +8,7 @@ from pathlib import Path
 import pytest
 
 from roomsense.agents.readers.simdevice import FeigDevice, Rdm6300Device
-from roomsense.agents.readers.simtransport import PtyTransport, TcpTransport
+from roomsense.agents.runtime.devices.transport import PtyTransport, TcpTransport
 
 
 @pytest.fixture

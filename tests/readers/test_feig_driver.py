@@ -8,7 +8,7 @@ import pytest
 
 from roomsense.agents.readers import FeigReader, ReaderDisconnected, ReaderTimeout, open_reader
 from roomsense.agents.readers.simdevice import FeigDevice, SimTag
-from roomsense.agents.readers.simtransport import PtyTransport
+from roomsense.agents.runtime.devices.transport import PtyTransport
 from roomsense.protocol.messages import CarpetCell
 
 ISO_TAG = SimTag("E007000012345678", CarpetCell(2, 1, 2, 11))

@@ -9,7 +9,8 @@ import pytest
 
 from roomsense.agents.readers import Rdm6300Reader, ReaderDisconnected, ReaderSpecError, open_reader
 from roomsense.agents.readers.simdevice import FaultPlan, Rdm6300Device, SentCounts, SimTag
-from roomsense.agents.readers.simtransport import PtyTransport, SerialPortTransport
+from roomsense.agents.runtime.deployment import read_tag_map
+from roomsense.agents.runtime.devices.transport import PtyTransport, SerialPortTransport
 from roomsense.protocol.messages import CarpetCell
 
 EM_TAG = SimTag("1A62E3086C")
@@ -221,7 +222,7 @@ def test_deployment_tag_map_feeds_the_driver() -> None:
         carpet = "main"
         """
     )
-    with open_reader("rdm6300:loop://", reader_id="R1", tag_map=deployment.tag_map()) as reader:
+    with open_reader("rdm6300:loop://", reader_id="R1", tag_map=read_tag_map(deployment)) as reader:
         device = Rdm6300Device(SerialPortTransport(reader.port), interval=0.001)
         with device:
             device.show(EM_TAG, frames=1)

@@ -16,8 +16,8 @@ from roomsense.agents.readers import (
     open_reader,
     parse_spec,
 )
-from roomsense.agents.readers.base import ReaderDriver
 from roomsense.agents.readers.registry import register_driver
+from roomsense.agents.runtime.devices.reader import ReaderDriver
 from roomsense.protocol.messages import CarpetCell, TagRead
 
 

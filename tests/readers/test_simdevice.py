@@ -9,7 +9,7 @@ import pytest
 import serial
 
 from roomsense.agents.readers.simdevice import FaultPlan, FeigDevice, Rdm6300Device, Script, SimTag
-from roomsense.agents.readers.simtransport import PtyTransport, TcpTransport
+from roomsense.agents.runtime.devices.transport import PtyTransport, TcpTransport
 from roomsense.protocol.frames import rdm6300 as rdm
 
 A = SimTag("1A62E3086C")

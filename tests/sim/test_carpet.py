@@ -12,6 +12,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from roomsense.agents.errors import AgentError
+from roomsense.agents.runtime.deployment import load_deployment
 from roomsense.agents.sim import SimError
 from roomsense.agents.sim.carpet import (
     CarpetPhysics,
@@ -23,7 +24,6 @@ from roomsense.agents.sim.carpet import (
     simulate_scans,
 )
 from roomsense.agents.sim.motion import TEST2
-from roomsense.protocol.deployment import load_deployment
 from roomsense.protocol.estimators import estimate_batch, layout_of
 from roomsense.protocol.geometry import CarpetFrame, nearest_tag
 

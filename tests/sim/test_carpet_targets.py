@@ -13,8 +13,8 @@ from pathlib import Path
 
 import pytest
 
+from roomsense.agents.runtime.deployment import load_deployment
 from roomsense.agents.sim.carpet import ReadPhysics, random_sweep
-from roomsense.protocol.deployment import load_deployment
 
 ROOT = Path(__file__).resolve().parents[2]
 DEPLOYMENT = load_deployment(ROOT / "deployments" / "smart-room")

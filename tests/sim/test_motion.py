@@ -9,9 +9,10 @@ from pathlib import Path
 import msgspec
 import pytest
 
+from roomsense.agents.runtime.deployment import load_deployment
 from roomsense.agents.sim import SimError
 from roomsense.agents.sim.motion import TEST1, TEST2, Motion, SimulatedObject, turn_between
-from roomsense.protocol.deployment import MotionConfig, load_deployment, parse_deployment
+from roomsense.protocol.deployment import MotionConfig, parse_deployment
 from roomsense.protocol.estimators import estimate
 from roomsense.protocol.messages import TagRead
 

@@ -13,8 +13,9 @@ import pytest
 import zenoh
 
 from roomsense.agents.object.agent import ObjectAgent
+from roomsense.agents.runtime.deployment import load_deployment
 from roomsense.agents.session import open_session, stamp
-from roomsense.protocol.deployment import Deployment, ObjectConfig, ReaderConfig, load_deployment
+from roomsense.protocol.deployment import Deployment, ObjectConfig, ReaderConfig
 from roomsense.protocol.messages import Pose, Scan, TagRead
 
 from .waiting import wait_for

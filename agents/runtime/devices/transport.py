@@ -1,4 +1,6 @@
-"""Where a simulated reader device speaks its bytes: a pty pair, a TCP socket, or a pyserial port.
+"""Where a simulated serial device speaks its bytes: a pty pair, a TCP socket, or a pyserial port.
+
+The readers' simulated devices and the floor's simulated master circuits both use them.
 
 A transport is used from the device's thread only: :meth:`Transport.poll` flushes queued output and
 returns what came in. Output is buffered up to :data:`OUTPUT_LIMIT` bytes; a device that talks to

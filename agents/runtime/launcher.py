@@ -27,21 +27,17 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import IO, Any
 
-from .errors import AgentError
+from .errors import LauncherError
 
 log = logging.getLogger(__name__)
 
 PR_SET_PDEATHSIG = 1
 
 
-class LauncherError(AgentError):
-    """A child agent could not be started."""
-
-
 def cli_command(args: Sequence[str], *, parent_pid: int | None = None) -> list[str]:
     """The argv running ``roomsense <args>`` with this interpreter, guarded by a parent-death check."""
     parent = os.getpid() if parent_pid is None else parent_pid
-    return [sys.executable, "-m", "roomsense.agents.launcher", "--parent", str(parent), "--", *args]
+    return [sys.executable, "-m", "roomsense.agents.runtime.launcher", "--parent", str(parent), "--", *args]
 
 
 @dataclass
@@ -206,32 +202,37 @@ def _set_parent_death_signal(signum: int) -> bool:
         return False
 
 
-def _watch_parent(parent: int, interval_s: float = 0.5) -> None:
-    while True:
-        time.sleep(interval_s)
-        if os.getppid() != parent:
-            os.kill(os.getpid(), signal.SIGTERM)
-            return
+def _cli(args: Sequence[str]) -> list[str]:
+    return [sys.executable, "-m", "roomsense.agents", *args]
 
 
 def child_main(argv: Sequence[str]) -> int:
-    """``python -m roomsense.agents.launcher --parent PID -- <roomsense args>``."""
+    """``python -m roomsense.agents.runtime.launcher --parent PID -- <roomsense args>``."""
     argv = list(argv)
     if len(argv) < 3 or argv[0] != "--parent" or argv[2] != "--":
-        print("usage: python -m roomsense.agents.launcher --parent PID -- ARGS...", file=sys.stderr)
+        print("usage: python -m roomsense.agents.runtime.launcher --parent PID -- ARGS...", file=sys.stderr)
         return 2
     parent = int(argv[1])
     args = argv[3:]
     if _set_parent_death_signal(signal.SIGTERM):
         if os.getppid() != parent:  # the parent died before the kernel was told to watch it
             return 1
-        os.execv(sys.executable, [sys.executable, "-m", "roomsense.agents", *args])
+        os.execv(sys.executable, _cli(args))
     if os.getppid() != parent:
         return 1
-    threading.Thread(target=_watch_parent, args=(parent,), name="parent-watch", daemon=True).start()
-    from .cli import main
+    return _supervise_cli(parent, args)
 
-    return main(args)
+
+def _supervise_cli(parent: int, args: Sequence[str], interval_s: float = 0.5) -> int:
+    """Without a parent-death signal: run the CLI as a child, pass SIGTERM on, stop it when the parent is gone."""
+    cli = subprocess.Popen(_cli(args))
+    signal.signal(signal.SIGTERM, lambda _signum, _frame: cli.terminate())
+    while True:
+        try:
+            return cli.wait(interval_s)
+        except subprocess.TimeoutExpired:
+            if os.getppid() != parent:
+                cli.terminate()
 
 
 if __name__ == "__main__":

@@ -1,12 +1,16 @@
-"""Exceptions of the reader drivers."""
+"""Exceptions of device drivers: readers, floor master circuits, terminals.
+
+They keep the readers' names (a master circuit's failure is a reader failure too): code that
+handles any serial device's failures handles them all.
+"""
 
 from __future__ import annotations
 
-from ..errors import AgentError
+from roomsense.agents.runtime.errors import AgentError
 
 
 class ReaderError(AgentError):
-    """Base class of every reader driver error; ``reader`` is the reader's id, ``url`` its port."""
+    """Base class of every device driver error; ``reader`` is the device's id, ``url`` its port."""
 
     def __init__(self, message: str, *, reader: str = "", url: str = "") -> None:
         self.reader = reader
@@ -15,7 +19,7 @@ class ReaderError(AgentError):
 
 
 class ReaderSpecError(ReaderError, ValueError):
-    """A reader spec (``<driver>:<serial-url>``) or one of its options is wrong."""
+    """A device spec (``<driver>:<serial-url>[?options]``) or one of its options is wrong."""
 
 
 class ReaderDisconnected(ReaderError):

@@ -3,7 +3,11 @@
 A driver opens a pyserial URL with ``serial.serial_for_url``, so device paths (``/dev/ttyUSB0``,
 ``COM3``), ``loop://``, ``socket://host:port`` and ``rfc2217://host:port`` all work. Subclasses
 implement :meth:`ReaderDriver._scan`; the base class owns the port, the counters, logging and the
-translation of I/O failures into :class:`~.errors.ReaderDisconnected`.
+translation of I/O failures into :class:`~.errors.ReaderDisconnected`. Drivers are opened by spec
+through :func:`~.registry.open_device`, which calls :meth:`ReaderDriver.from_spec`.
+
+Every reader also serves as a terminal's reader: :meth:`ReaderDriver.scan_tags` collects the
+distinct tags it reads during a window.
 """
 
 from __future__ import annotations
@@ -22,7 +26,8 @@ import serial
 from roomsense.protocol.frames.reject import Reject
 from roomsense.protocol.messages import CarpetCell, TagRead
 
-from .errors import FrameError, ReaderDisconnected, ReaderSpecError
+from .errors import FrameError, ReaderDisconnected, ReaderError, ReaderSpecError
+from .registry import DeviceContext, DeviceSpec
 
 try:
     import termios
@@ -80,6 +85,8 @@ class ReaderDriver(ABC):
     """
 
     driver_name: ClassVar[str] = ""
+    needs_port: ClassVar[bool] = True
+    """Whether a spec must name a port (a simulated reader needs none)."""
     default_baud: ClassVar[int] = 9600
     option_types: ClassVar[Mapping[str, type]] = {}
     """Driver-specific options (besides ``baud``) and their types, as accepted in a spec's query."""
@@ -109,8 +116,14 @@ class ReaderDriver(ABC):
         self._lock = threading.RLock()
         self._last_warning = 0.0
         self._warned_counts: dict[str, int] = {}
+        self.window_failures = 0
         if not lazy:
             self._open()
+
+    @classmethod
+    def from_spec(cls, spec: DeviceSpec, context: DeviceContext, **options: Any) -> ReaderDriver:
+        """The driver for a parsed spec (see :func:`~.registry.open_device`)."""
+        return cls(spec.url, reader_id=context.name, tag_map=context.tag_map, carpet=context.carpet, **options)
 
     # ---------------------------------------------------------------- lifecycle
 
@@ -208,6 +221,31 @@ class ReaderDriver(ABC):
     @abstractmethod
     def _scan(self, port: serial.SerialBase, timeout: float) -> TagRead | None:
         """Read one tag within ``timeout`` seconds; pyserial/OS errors propagate to :meth:`scan`."""
+
+    def scan_tags(self, window_s: float, elapsed_s: float = 0.0) -> dict[str, float | None]:
+        """UID → strongest RSS (``None`` when the reader reports none) of the tags read during ``window_s``.
+
+        A terminal's reader: ``elapsed_s`` (the time since the previous window) matters to simulated
+        readers only. A closed port is reopened first; a failing one ends the window early (logged and
+        counted in :attr:`window_failures`), and the next window tries again.
+        """
+        seen: dict[str, float | None] = {}
+        deadline = time.monotonic() + window_s
+        while (left := deadline - time.monotonic()) > 0:
+            try:
+                if not self.is_open:
+                    self.reopen()
+                read = self.scan(min(left, 0.1))
+            except ReaderError as exc:
+                self.window_failures += 1
+                log.warning("reader %s (%s): %s", self.reader_id, self.url, exc)
+                break
+            if read is None or not read.uid:
+                continue
+            previous = seen.get(read.uid)
+            if read.uid not in seen or (read.rss is not None and (previous is None or read.rss > previous)):
+                seen[read.uid] = read.rss
+        return seen
 
     # ---------------------------------------------------------------- for the drivers
 

@@ -1,0 +1,122 @@
+"""Opening sessions and the small verbs every agent speaks on them: stamp, put, decode, reply.
+
+Zenoh rules this module encodes: clients and peers do not timestamp samples,
+so every put carries ``session.new_timestamp()``; every put names its schema in
+its encoding (``application/json;roomsense/<schema>``); query replies are JSON.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+import msgspec
+import zenoh
+
+from roomsense.protocol import codec
+from roomsense.protocol.deployment import Deployment
+from roomsense.protocol.errors import DecodeError
+
+from .errors import SessionError
+from .zenoh_config import zenoh_config
+
+JSON_ENCODING = "application/json"
+
+
+def open_session(deployment: Deployment | None = None, **overrides: Any) -> zenoh.Session:
+    """Open a session for the deployment; the caller closes it (``with open_session(d) as session:``).
+
+    ``overrides``: :func:`~.zenoh_config.zenoh_config`'s keywords (``mode``, ``connect``, ``listen``, ``config_file``).
+    """
+    conf = zenoh_config(deployment, **overrides)
+    try:
+        return zenoh.open(conf)
+    except Exception as exc:
+        raise SessionError(f"cannot open zenoh session: {exc}") from exc
+
+
+# ---------------------------------------------------------------- publishing
+
+
+def stamp(session: zenoh.Session) -> tuple[float, str, zenoh.Timestamp]:
+    """A fresh HLC timestamp from the session: ``(unix seconds, hlc string, timestamp)``."""
+    timestamp = session.new_timestamp()
+    return timestamp.get_time_as_ntp64().as_secs_f64(), str(timestamp), timestamp
+
+
+def put_message(
+    target: zenoh.Session | zenoh.Publisher,
+    key: str,
+    message: Any,
+    *,
+    fmt: codec.Format = "json",
+    timestamp: zenoh.Timestamp | None = None,
+) -> None:
+    """Encode ``message`` and put it with its ``application/json;roomsense/<schema>`` encoding.
+
+    ``target`` is a session (``key`` is used) or a publisher (``key`` is
+    ignored: the publisher's own key applies). A session target without
+    ``timestamp`` gets a fresh one, so every sample carries its HLC time.
+    """
+    payload = codec.encode(message, fmt)
+    encoding = codec.encoding_for(message, fmt)
+    if isinstance(target, zenoh.Publisher):
+        target.put(payload, encoding=encoding, timestamp=timestamp)
+    else:
+        target.put(key, payload, encoding=encoding, timestamp=timestamp or target.new_timestamp())
+
+
+# ---------------------------------------------------------------- receiving
+
+
+def decode_sample(sample: zenoh.Sample, kind: Any) -> Any:
+    """Decode a sample's payload as ``kind``; a :class:`DecodeError` names the key and the bad field."""
+    try:
+        return codec.decode(sample.payload.to_bytes(), kind, codec.format_of(str(sample.encoding)))
+    except DecodeError as exc:
+        raise DecodeError(f"{sample.key_expr}: {exc}") from exc
+
+
+def query_params(query: zenoh.Query | zenoh.Selector | str) -> dict[str, str]:
+    """A selector's parameters as a dict, Zenoh's own ones (``_time=[now(-1h)..]``) included as given.
+
+    Zenoh separates parameters with ``;``; ``&``-separated ones (as in URLs) are accepted too.
+    """
+    parameters = zenoh.Parameters(query.partition("?")[2]) if isinstance(query, str) else query.parameters
+    params: dict[str, str] = {}
+    for name, value in parameters:
+        if "&" in value:
+            first, *rest = value.split("&")
+            params[name] = first
+            for pair in rest:
+                extra, _, extra_value = pair.partition("=")
+                if extra:
+                    params[extra] = extra_value
+        else:
+            params[name] = value
+    return params
+
+
+# ---------------------------------------------------------------- replying
+
+
+def _json_default(value: Any) -> Any:
+    if isinstance(value, set | frozenset):
+        return sorted(value)
+    if isinstance(value, Path):
+        return str(value)
+    raise TypeError(f"cannot encode {type(value).__name__} as JSON")
+
+
+_reply_encoder = msgspec.json.Encoder(enc_hook=_json_default)
+
+
+def reply_json(query: zenoh.Query, key: str, value: Any) -> None:
+    """Reply to ``query`` on ``key`` with ``value`` (a Struct, dict, list… or JSON bytes as they are)."""
+    payload = value if isinstance(value, bytes) else _reply_encoder.encode(value)
+    query.reply(key, payload, encoding=JSON_ENCODING)
+
+
+def reply_error(query: zenoh.Query, message: str) -> None:
+    """Reply with an error: a JSON object ``{"error": message}``."""
+    query.reply_err(_reply_encoder.encode({"error": message}), encoding=JSON_ENCODING)

@@ -1,0 +1,106 @@
+"""A deployment's ``[zenoh]`` table (plus command-line overrides) as a ``zenoh.Config``.
+
+Zenoh rules encoded here: multicast scouting is off and ``scouting/delay`` is 0
+unless the deployment turns scouting on; clients retry their router from 0.2 s,
+doubling to 2 s; TLS files and the user/password dictionary are paths relative
+to the deployment's folder.
+"""
+
+from __future__ import annotations
+
+import json
+from collections.abc import Sequence
+from typing import Any
+
+import zenoh
+
+from roomsense.protocol.deployment import Deployment, ZenohConfig
+
+from .errors import SessionError
+
+RECONNECT = {"period_init_ms": 200, "period_max_ms": 2000, "period_increase_factor": 2}
+"""How fast a client retries its router after losing it: from 0.2 s, doubling, at most every 2 s."""
+
+_TLS_FILES = (
+    "root_ca_certificate",
+    "listen_certificate",
+    "listen_private_key",
+    "connect_certificate",
+    "connect_private_key",
+)
+
+
+def _insert(conf: zenoh.Config, path: str, value: Any) -> None:
+    try:
+        conf.insert_json5(path, json.dumps(value))
+    except Exception as exc:  # zenoh raises its own ZError for a bad value
+        raise SessionError(f"zenoh config {path} = {value!r} rejected: {exc}") from exc
+
+
+def _resolve(deployment: Deployment | None, path: str) -> str:
+    if not path:
+        return path
+    return str(deployment.resolve(path)) if deployment is not None else path
+
+
+def zenoh_config(
+    deployment: Deployment | None = None,
+    *,
+    mode: str | None = None,
+    connect: Sequence[str] | None = None,
+    listen: Sequence[str] | None = None,
+    config_file: str | None = None,
+) -> zenoh.Config:
+    """A ``zenoh.Config`` from the deployment's ``[zenoh]`` table; explicit arguments win.
+
+    With a config file (argument or ``zenoh.config_file``), the file is the
+    base and only ``mode``/``connect``/``listen`` given here are applied on
+    top: the file is authoritative for everything else (TLS, ACLs, scouting).
+    """
+    settings = deployment.zenoh if deployment is not None else ZenohConfig()
+    file = config_file or _resolve(deployment, settings.config_file)
+    if file:
+        try:
+            conf = zenoh.Config.from_file(str(file))
+        except Exception as exc:
+            raise SessionError(f"cannot load zenoh config file {file}: {exc}") from exc
+        if mode:
+            _insert(conf, "mode", mode)
+        if connect is not None:
+            _insert(conf, "connect/endpoints", list(connect))
+        if listen is not None:
+            _insert(conf, "listen/endpoints", list(listen))
+        return conf
+
+    conf = zenoh.Config()
+    _insert(conf, "mode", mode or settings.mode)
+    _insert(conf, "connect/endpoints", list(settings.connect if connect is None else connect))
+    _insert(conf, "listen/endpoints", list(settings.listen if listen is None else listen))
+    _insert(conf, "scouting/multicast/enabled", settings.multicast_scouting)
+    _insert(conf, "scouting/delay", 0)
+    _insert(conf, "connect/retry", RECONNECT)
+    tls = settings.tls
+    if tls is not None:
+        for name in _TLS_FILES:
+            value = getattr(tls, name)
+            if value:
+                _insert(conf, f"transport/link/tls/{name}", _resolve(deployment, value))
+        if tls.enable_mtls:
+            _insert(conf, "transport/link/tls/enable_mtls", True)
+    auth = settings.auth
+    if auth is not None:
+        if auth.user:
+            _insert(conf, "transport/auth/usrpwd/user", auth.user)
+        if auth.password:
+            _insert(conf, "transport/auth/usrpwd/password", auth.password)
+        if auth.dictionary_file:
+            _insert(conf, "transport/auth/usrpwd/dictionary_file", _resolve(deployment, auth.dictionary_file))
+    return conf
+
+
+def router_config(deployment: Deployment | None = None, *, listen: Sequence[str] | None = None) -> zenoh.Config:
+    """The room router's config: mode ``router`` on ``zenoh.router_listen`` (or ``listen``), connecting nowhere."""
+    settings = deployment.zenoh if deployment is not None else ZenohConfig()
+    return zenoh_config(
+        deployment, mode="router", connect=[], listen=list(settings.router_listen if listen is None else listen)
+    )
