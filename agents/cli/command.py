@@ -5,8 +5,9 @@ from __future__ import annotations
 import argparse
 from collections.abc import Callable
 from dataclasses import dataclass
+from typing import Any
 
-from roomsense.agents.errors import UsageError
+from roomsense.agents.runtime.errors import UsageError
 
 
 @dataclass(frozen=True)
@@ -41,6 +42,20 @@ def add_zenoh_flags(parser: argparse.ArgumentParser) -> None:
     group.add_argument("--connect", "-e", action="append", metavar="ENDPOINT", help="endpoint to connect to")
     group.add_argument("--listen", "-l", action="append", metavar="ENDPOINT", help="endpoint to listen on")
     group.add_argument("--config", "-c", metavar="FILE", help="a zenoh JSON5 config file")
+
+
+def zenoh_overrides(args: argparse.Namespace) -> dict[str, Any]:
+    """The session overrides named by :func:`add_zenoh_flags` (``open_session``/``run_agents`` keywords)."""
+    overrides: dict[str, Any] = {}
+    for name, key in (("mode", "mode"), ("connect", "connect"), ("listen", "listen"), ("config", "config_file")):
+        value = getattr(args, name, None)
+        if value:
+            overrides[key] = value
+    return overrides
+
+
+def add_duration_flag(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--duration", type=float, metavar="S", help="stop after S seconds (default: run until Ctrl-C)")
 
 
 def add_spec_overrides(parser: argparse.ArgumentParser, flag: str, *, metavar: str, help: str) -> None:
