@@ -3,7 +3,7 @@ VENV := .venv
 PY := $(VENV)/bin/python
 STAMP := $(VENV)/.installed
 
-.PHONY: run test lint bench clean
+.PHONY: run test lint typecheck bench clean
 
 $(STAMP): pyproject.toml setup.py
 	test -x $(PY) || $(PYTHON) -m venv $(VENV)
@@ -20,6 +20,13 @@ test: $(STAMP)
 lint: $(STAMP)
 	$(VENV)/bin/ruff check .
 	$(VENV)/bin/ruff format --check .
+
+# mypy reads the three folders under the names they install as (roomsense.protocol, …) through a tree of links.
+TYPECHECK := build/typecheck
+typecheck: $(STAMP)
+	mkdir -p $(TYPECHECK)/roomsense
+	for pkg in protocol kqml agents; do ln -sfn ../../../$$pkg $(TYPECHECK)/roomsense/$$pkg; done
+	cd $(TYPECHECK) && MYPYPATH=. ../../$(VENV)/bin/mypy --config-file ../../pyproject.toml -p roomsense.protocol -p roomsense.kqml
 
 bench: $(STAMP)
 	for b in bench/*.py; do $(PY) $$b || exit 1; done

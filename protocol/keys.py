@@ -16,7 +16,7 @@
 from __future__ import annotations
 
 import re
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 from .errors import KeyExprError
 
@@ -37,6 +37,7 @@ class Keys:
     """Key builders for one deployment prefix (``<site>/<room>``)."""
 
     prefix: str
+    _objects_head: str = field(init=False, repr=False, compare=False)
 
     def __post_init__(self) -> None:
         parts = self.prefix.split("/")
@@ -44,6 +45,7 @@ class Keys:
             raise KeyExprError(f"prefix {self.prefix!r} must be '<site>/<room>'")
         for part, what in zip(parts, ("site", "room"), strict=True):
             check_chunk(part, what)
+        object.__setattr__(self, "_objects_head", f"{self.prefix}/objects/")
 
     @classmethod
     def of(cls, site: str, room: str) -> Keys:
@@ -114,6 +116,19 @@ class Keys:
         if len(parts) != 3 or parts[0] != "objects":
             raise KeyExprError(f"key {key!r} is not '<prefix>/objects/<id>/<stream>'")
         return parts[1], parts[2]
+
+    def object_stream(self, key: str) -> tuple[str, str] | None:
+        """``<prefix>/objects/<id>/<stream>`` → ``(id, stream)``, or ``None`` for any other key.
+
+        The ingest paths' test, made for speed: one prefix comparison and one split, no exception.
+        """
+        head = self._objects_head
+        if not key.startswith(head):
+            return None
+        object_id, sep, stream = key[len(head) :].partition("/")
+        if not sep or not object_id or not stream or "/" in stream:
+            return None
+        return object_id, stream
 
     def parse_agent_key(self, key: str) -> tuple[str, str]:
         """``<prefix>/agents/<kind>/<id>`` → ``(kind, id)``."""

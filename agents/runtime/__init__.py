@@ -28,12 +28,21 @@ from .agent import Agent, Bus, Request, run_agents, say
 from .batch import BatchWriter
 from .deployment import load_deployment, read_tag_map
 from .endpoints import parse_host_port, read_secret
-from .errors import AgentError, DatabaseError, LauncherError, QueryRefused, SessionError, UsageError
+from .errors import (
+    AgentError,
+    DatabaseError,
+    LauncherError,
+    QueryRefused,
+    SessionError,
+    SimulationError,
+    UsageError,
+)
 from .garbage import GarbageCounter
 from .lifetime import run_until_signal, stop_on_signals
 from .router import open_router, router_endpoints, serve_router
 from .session import (
     JSON_ENCODING,
+    decode_object_message,
     decode_sample,
     open_session,
     put_message,
@@ -59,7 +68,9 @@ __all__ = [
     "Request",
     "SampleWorker",
     "SessionError",
+    "SimulationError",
     "UsageError",
+    "decode_object_message",
     "decode_sample",
     "load_deployment",
     "open_router",

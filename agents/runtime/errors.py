@@ -28,5 +28,9 @@ class DatabaseError(AgentError):
     """A database file cannot be opened, migrated or written; the message names the database."""
 
 
+class SimulationError(AgentError, ValueError):
+    """A simulation (a carpet, a floor, an interference sweep) is set up wrongly; the message names the setting."""
+
+
 class LauncherError(AgentError):
     """A child agent could not be started."""

@@ -77,6 +77,14 @@ def decode_sample(sample: zenoh.Sample, kind: Any) -> Any:
         raise DecodeError(f"{sample.key_expr}: {exc}") from exc
 
 
+def decode_object_message(payload: bytes, kind: Any, fmt: codec.Format, object_id: str, noun: str) -> Any:
+    """A message published under ``objects/<object_id>/…``; one that names another object is a :class:`DecodeError`."""
+    message = codec.decode(payload, kind, fmt)
+    if message.object != object_id:
+        raise DecodeError(f"{noun} of {message.object!r} published under object {object_id!r}")
+    return message
+
+
 def query_params(query: zenoh.Query | zenoh.Selector | str) -> dict[str, str]:
     """A selector's parameters as a dict, Zenoh's own ones (``_time=[now(-1h)..]``) included as given.
 
