@@ -2,28 +2,14 @@
 
 from __future__ import annotations
 
-import socket
 from collections.abc import Iterator
 
 import pytest
 import zenoh
 
+from .support.network import free_port, loopback_config
 
-def free_port() -> int:
-    """A TCP port on 127.0.0.1 that nothing listens on right now."""
-    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as sock:
-        sock.bind(("127.0.0.1", 0))
-        return sock.getsockname()[1]
-
-
-def loopback_config(mode: str, *, listen: list[str] | None = None, connect: list[str] | None = None):
-    conf = zenoh.Config()
-    conf.insert_json5("mode", f'"{mode}"')
-    conf.insert_json5("scouting/multicast/enabled", "false")
-    conf.insert_json5("scouting/delay", "0")
-    conf.insert_json5("listen/endpoints", str(listen or []).replace("'", '"'))
-    conf.insert_json5("connect/endpoints", str(connect or []).replace("'", '"'))
-    return conf
+__all__ = ["free_port", "loopback_config"]
 
 
 @pytest.fixture

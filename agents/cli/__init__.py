@@ -14,7 +14,7 @@ import pkgutil
 import sys
 from collections.abc import Sequence
 
-from roomsense.agents.errors import AgentError
+from roomsense.agents.runtime.errors import AgentError
 from roomsense.protocol.errors import ProtocolError
 
 from .command import Command

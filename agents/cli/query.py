@@ -13,11 +13,10 @@ import sys
 
 import zenoh
 
-from roomsense.agents.errors import UsageError
+from roomsense.agents.runtime import UsageError, open_session
 from roomsense.agents.runtime.deployment import load_deployment
-from roomsense.agents.session import open_session, overrides_from_args
 
-from .command import Command, add_deployment_flag, add_zenoh_flags
+from .command import Command, add_deployment_flag, add_zenoh_flags, zenoh_overrides
 
 
 def build_selector(prefix: str, area: str, path: str, params: list[str]) -> str:
@@ -52,7 +51,7 @@ def _run(args: argparse.Namespace) -> int:
         selector = build_selector(prefix, args.area, args.path or "**", args.params)
     indent = None if args.compact else 2
     replies = errors = 0
-    with open_session(deployment, **overrides_from_args(args)) as session:
+    with open_session(deployment, **zenoh_overrides(args)) as session:
         for reply in session.get(selector, timeout=args.timeout, consolidation=zenoh.ConsolidationMode.NONE):
             replies += 1
             if reply.ok is not None:

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import argparse
 
-from roomsense.agents.router import router_endpoints, serve_router
+from roomsense.agents.runtime import router_endpoints, serve_router
 from roomsense.agents.runtime.deployment import load_deployment
 
 from .command import Command, add_deployment_flag

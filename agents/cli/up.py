@@ -5,7 +5,7 @@ history store and one object agent per object (simulated readers following
 the objects' scripted motion), each as a supervised child process, and prints
 the room's context events as they happen. Ctrl-C or SIGTERM stops everything:
 children are terminated (then killed after a grace period) and none outlives
-this process, even if it is killed with SIGKILL (see :mod:`..launcher`).
+this process, even if it is killed with SIGKILL (see :mod:`roomsense.agents.runtime.launcher`).
 """
 
 from __future__ import annotations
@@ -19,11 +19,16 @@ from pathlib import Path
 
 import zenoh
 
-from roomsense.agents.errors import UsageError
-from roomsense.agents.router import open_router, router_endpoints
+from roomsense.agents.runtime import (
+    SampleWorker,
+    UsageError,
+    open_router,
+    open_session,
+    router_endpoints,
+    stop_on_signals,
+)
 from roomsense.agents.runtime.deployment import load_deployment
 from roomsense.agents.runtime.launcher import Launcher
-from roomsense.agents.session import SampleWorker, open_session, stop_on_signals
 from roomsense.protocol import messages as m
 from roomsense.protocol.deployment import Deployment
 

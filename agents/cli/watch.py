@@ -18,12 +18,12 @@ from typing import Any, TextIO, Union
 
 import zenoh
 
+from roomsense.agents.runtime import SampleWorker, decode_sample, open_session, run_until_signal
 from roomsense.agents.runtime.deployment import load_deployment
-from roomsense.agents.session import SampleWorker, decode_sample, open_session, overrides_from_args, run_until_signal
 from roomsense.protocol import messages as m
 from roomsense.protocol.errors import DecodeError
 
-from .command import Command, add_deployment_flag, add_zenoh_flags
+from .command import Command, add_deployment_flag, add_zenoh_flags, zenoh_overrides
 
 log = logging.getLogger(__name__)
 
@@ -158,7 +158,7 @@ def _run(args: argparse.Namespace) -> int:
         timer.daemon = True
         timer.start()
     with (
-        open_session(deployment, **overrides_from_args(args)) as session,
+        open_session(deployment, **zenoh_overrides(args)) as session,
         SampleWorker(printer) as worker,
         SampleWorker(printer.liveliness) as token_worker,
     ):

@@ -14,12 +14,12 @@ from pathlib import Path
 
 import pytest
 
-from ..conftest import free_port
-from ..support.waiting import eventually
+from ...support.network import free_port
+from ...support.waiting import eventually
 
 wait_for = partial(eventually, timeout=20.0, interval=0.05)
 
-ROOT = Path(__file__).resolve().parents[2]
+ROOT = Path(__file__).resolve().parents[3]
 DEPLOYMENT = ROOT / "deployments" / "smart-room"
 STARTED = re.compile(r"^\[up\] started (\S+) \(pid (\d+)\)")
 

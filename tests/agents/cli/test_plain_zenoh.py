@@ -10,9 +10,9 @@ import threading
 import time
 from pathlib import Path
 
-from ..conftest import free_port
+from ...support.network import free_port
 
-ROOT = Path(__file__).resolve().parents[2]
+ROOT = Path(__file__).resolve().parents[3]
 PEER = Path(__file__).with_name("test_plain_zenoh_peer.py")
 APP = ROOT / "examples" / "smart_room_app.py"
 OBJECTS = {"stand", "tv", "board-1", "board-2"}

@@ -9,8 +9,8 @@ from pathlib import Path
 
 from roomsense.agents.runtime.launcher import Launcher, child_main, cli_command
 
-from ..conftest import free_port
-from ..support.waiting import eventually
+from ...support.network import free_port
+from ...support.waiting import eventually
 
 wait_for = partial(eventually, timeout=20.0, interval=0.05)
 

@@ -5,7 +5,7 @@ from __future__ import annotations
 import signal
 import threading
 
-from roomsense.agents.session import stop_on_signals
+from roomsense.agents.runtime import stop_on_signals
 
 
 def test_a_signal_inside_event_wait_sets_stop_without_deadlock() -> None:

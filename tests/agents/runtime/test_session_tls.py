@@ -17,11 +17,10 @@ from pathlib import Path
 import pytest
 import zenoh
 
-from roomsense.agents.router import open_router
-from roomsense.agents.session import SessionError, open_session, router_config, zenoh_config
+from roomsense.agents.runtime import SessionError, open_router, open_session, router_config, zenoh_config
 from roomsense.protocol.deployment import Deployment, parse_deployment
 
-from ..conftest import free_port
+from ...support.network import free_port
 
 pytestmark = pytest.mark.skipif(shutil.which("openssl") is None, reason="the openssl command line is not installed")
 

@@ -12,13 +12,12 @@ from pathlib import Path
 
 import zenoh
 
-from roomsense.agents.router import open_router
-from roomsense.agents.session import decode_sample, open_session
+from roomsense.agents.runtime import decode_sample, open_router, open_session
 from roomsense.protocol.messages import ObjectEvent, ObjectMoved, Pose
 
-from ..conftest import free_port
-from ..support.rooms import cart_room
-from ..support.waiting import eventually
+from ...support.network import free_port
+from ...support.rooms import cart_room
+from ...support.waiting import eventually
 
 wait_for = partial(eventually, timeout=15.0)
 

@@ -3,33 +3,32 @@
 from __future__ import annotations
 
 import json
-import threading
 import time
 from functools import partial
 
 import pytest
 import zenoh
 
-from roomsense.agents.router import open_router
-from roomsense.agents.session import (
-    AgentRuntime,
-    SampleWorker,
+from roomsense.agents.runtime import (
     SessionError,
+    decode_object_message,
     decode_sample,
+    open_router,
     open_session,
-    parse_selector_params,
     put_message,
+    query_params,
     reply_json,
     router_config,
     stamp,
     zenoh_config,
 )
+from roomsense.protocol import codec
 from roomsense.protocol.deployment import parse_deployment
 from roomsense.protocol.errors import DecodeError
-from roomsense.protocol.messages import ObjectEvent, ObjectLifted, Pose
+from roomsense.protocol.messages import ObjectEvent, Pose
 
-from ..conftest import free_port
-from ..support.waiting import eventually
+from ...support.network import free_port
+from ...support.waiting import eventually
 
 wait_for = partial(eventually, timeout=5.0, interval=0.01)
 
@@ -120,39 +119,11 @@ def test_decode_sample_names_the_key(zenoh_endpoint: str) -> None:
         decode_sample(received[0], ObjectEvent)
 
 
-def test_sample_worker_moves_work_off_the_callback_and_survives_errors() -> None:
-    handled: list[int] = []
-
-    def handler(item: int) -> None:
-        if item == 3:
-            raise ValueError("bad item")
-        handled.append(item)
-
-    with SampleWorker(handler, maxsize=100) as worker:
-        for item in range(6):
-            worker(item)
-        assert worker.drain()
-    assert handled == [0, 1, 2, 4, 5]
-    assert worker.errors == 1
-
-
-def test_sample_worker_drops_and_counts_when_full() -> None:
-    gate = threading.Event()
-    worker = SampleWorker(lambda _item: gate.wait(5), maxsize=2)
-    for item in range(10):
-        worker(item)
-    assert worker.dropped >= 7
-    gate.set()
-    assert worker.drain()
-    worker.close()
-    assert worker.handled + worker.dropped == 10
-
-
 def test_queryable_reply_json_and_selector_params(zenoh_endpoint: str) -> None:
     seen: list[dict[str, str]] = []
 
     def on_query(query: zenoh.Query) -> None:
-        seen.append(parse_selector_params(query))
+        seen.append(query_params(query))
         reply_json(query, "lab/r1/context/objects", {"objects": ["stand"], "last": pose()})
 
     with open_session(connect=[zenoh_endpoint]) as serving, open_session(connect=[zenoh_endpoint]) as asking:
@@ -165,17 +136,15 @@ def test_queryable_reply_json_and_selector_params(zenoh_endpoint: str) -> None:
     body = json.loads(replies[0].ok.payload.to_bytes())
     assert str(replies[0].ok.encoding) == "application/json"
     assert body["objects"] == ["stand"] and body["last"]["type"] == "pose"
-    assert parse_selector_params("a/b?x=1;y=2") == {"x": "1", "y": "2"}
+    assert query_params("a/b?x=1;y=2") == {"x": "1", "y": "2"}
+    assert query_params("a/b?x=1&y=2;z=3") == {"x": "1", "y": "2", "z": "3"}
 
 
-def test_agent_runtime_declares_liveliness(zenoh_endpoint: str) -> None:
-    deployment = parse_deployment('site = "lab"\nroom = "r1"\n')
-    with open_session(connect=[zenoh_endpoint]) as watcher:
-        with AgentRuntime(deployment, "object", "stand", connect=[zenoh_endpoint]) as runtime:
-            assert runtime.token_key == "lab/r1/agents/object/stand"
-            assert wait_for(lambda: len(list(watcher.liveliness().get("lab/r1/agents/**", timeout=2))) == 1)
-            put_message(runtime.session, "lab/r1/objects/stand/events", ObjectLifted(object="stand", seq=1, time=0))
-        assert wait_for(lambda: not list(watcher.liveliness().get("lab/r1/agents/**", timeout=2)))
+def test_decode_object_message_refuses_a_message_about_another_object() -> None:
+    payload = codec.encode(pose())
+    assert decode_object_message(payload, Pose, "json", "stand", "pose") == pose()
+    with pytest.raises(DecodeError, match="pose of 'stand' published under object 'tv'"):
+        decode_object_message(payload, Pose, "json", "tv", "pose")
 
 
 def test_user_password_from_the_deployment(tmp_path) -> None:
