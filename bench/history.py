@@ -1,6 +1,7 @@
 """History store throughput and query latency (SQLite).
 
-Run by hand: ``.venv/bin/python bench/history.py [--rows 200000] [--runs 5]``.
+Run by hand: ``.venv/bin/python bench/history.py [--rows 200000] [--runs 5]``; ``--quick`` runs the same
+paths at tiny sizes in a few seconds (a test runs it so the benchmark cannot silently break).
 
 * ``backend write``: pre-built pose rows written with the store's batch size
   (``[history] batch_rows``, 2000) in one transaction per batch, WAL, synchronous=NORMAL.
@@ -9,7 +10,8 @@ Run by hand: ``.venv/bin/python bench/history.py [--rows 200000] [--runs 5]``.
   commits them; rows per second from first sample to last commit.
 * ``trajectory``: one object's hour at 10 Hz (36,000 poses) among 360,000
   rows, answered by the query code (rows format: SQLite covering-index scan
-  plus JSON encoding), and through Zenoh from a plain client for comparison.
+  plus JSON encoding), and through Zenoh from a plain client for comparison
+  (``--points`` sets the poses per object).
 
 Figures are medians of ``--runs`` runs; the machine is shared, so compare the ratios.
 """
@@ -27,10 +29,10 @@ from pathlib import Path
 import zenoh
 
 from roomsense.agents.history.agent import HistoryAgent
+from roomsense.agents.history.backends.sqlite import SqliteBackend
 from roomsense.agents.history.queries import HistoryQueries
 from roomsense.agents.history.records import pose_row
-from roomsense.agents.history.sqlite_backend import SqliteBackend
-from roomsense.agents.session import open_session
+from roomsense.agents.runtime import open_session
 from roomsense.protocol import codec
 from roomsense.protocol.deployment import parse_deployment
 from roomsense.protocol.messages import Pose
@@ -100,7 +102,8 @@ def bench_end_to_end(endpoint: str, count: int) -> float:
     proc.start()
     with tempfile.TemporaryDirectory() as folder:
         backend = SqliteBackend(f"sqlite:///{folder}/h.sqlite3")
-        with open_session(deployment) as session, HistoryAgent(deployment, session, backend, backfill=False) as store:
+        store = HistoryAgent(deployment, backend, backfill=False)
+        with open_session(deployment) as session, store.start(session):
             ready.wait(60)
             time.sleep(0.5)
             go.set()
@@ -118,20 +121,21 @@ def bench_end_to_end(endpoint: str, count: int) -> float:
     return inserted / max(elapsed, 1e-9)
 
 
-def bench_trajectory(endpoint: str, runs: int) -> tuple[float, float, float, float]:
+def bench_trajectory(endpoint: str, runs: int, points: int) -> tuple[float, float, float, float]:
     deployment = parse_deployment(deployment_text(endpoint))
+    hour = points * 0.1
     with tempfile.TemporaryDirectory() as folder:
         backend = SqliteBackend(f"sqlite:///{folder}/h.sqlite3")
         start = 1_765_000_000.0
         for k in range(10):
             rows = []
-            for n in range(36_000):
+            for n in range(points):
                 p = pose(f"walker{k}", n, start + n * 0.1)
                 rows.append(pose_row(p, codec.encode(p), p.time))
             for i in range(0, len(rows), 2000):
                 backend.write(rows[i : i + 2000])
         queries = HistoryQueries(backend)
-        params = {"from": str(start), "to": str(start + 3600.0)}
+        params = {"from": str(start), "to": str(start + hour)}
 
         def timed(fmt: str) -> float:
             samples = []
@@ -139,22 +143,22 @@ def bench_trajectory(endpoint: str, runs: int) -> tuple[float, float, float, flo
                 t0 = time.perf_counter()
                 body = queries.answer(["objects", "walker3", "trajectory"], {**params, "format": fmt})
                 samples.append(time.perf_counter() - t0)
-            assert len(body) > 100_000
+            assert len(body) > 30 * points
             return statistics.median(samples) * 1000
 
         rows_ms, columns_ms, poses_ms = timed("rows"), timed("columns"), timed("poses")
         with (
             open_session(deployment) as session,
-            HistoryAgent(deployment, session, backend, backfill=False),
+            HistoryAgent(deployment, backend, backfill=False).start(session),
             open_session(deployment) as client,
         ):
-            selector = f"bench/hist/history/objects/walker3/trajectory?from={start};to={start + 3600.0}"
+            selector = f"bench/hist/history/objects/walker3/trajectory?from={start};to={start + hour}"
             samples = []
             for _ in range(runs):
                 t0 = time.perf_counter()
                 replies = [r for r in client.get(selector, timeout=10.0) if r.ok is not None]
                 samples.append(time.perf_counter() - t0)
-                assert replies and b'"count":36000' in replies[0].ok.payload.to_bytes()
+                assert replies and f'"count":{points}'.encode() in replies[0].ok.payload.to_bytes()
             zenoh_ms = statistics.median(samples) * 1000
         backend.close()
     return rows_ms, columns_ms, poses_ms, zenoh_ms
@@ -166,27 +170,32 @@ def main() -> int:
     parser.add_argument("--batch", type=int, default=2000)
     parser.add_argument("--runs", type=int, default=5)
     parser.add_argument("--e2e-rows", type=int, default=200_000)
+    parser.add_argument("--points", type=int, default=36_000, help="poses per object in the trajectory table")
+    parser.add_argument("--quick", action="store_true", help="the same paths at tiny sizes, in a few seconds")
     args = parser.parse_args()
+    if args.quick:
+        args.rows, args.runs, args.e2e_rows, args.points = 4_000, 1, 2_000, 600
     sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))
-    from conftest import free_port, loopback_config
+    from support.network import free_port, loopback_config
 
     writes = [bench_write(args.rows, args.batch) for _ in range(args.runs)]
     endpoint = f"tcp/127.0.0.1:{free_port()}"
     with zenoh.open(loopback_config("router", listen=[endpoint])):
         e2e = [bench_end_to_end(endpoint, args.e2e_rows) for _ in range(max(1, args.runs // 2))]
-        rows_ms, columns_ms, poses_ms, zenoh_ms = bench_trajectory(endpoint, max(args.runs, 7))
+        rows_ms, columns_ms, poses_ms, zenoh_ms = bench_trajectory(endpoint, max(args.runs, 7), args.points)
     write_rate, e2e_rate = statistics.median(writes), statistics.median(e2e)
     print(f"runs {args.runs} (medians), batch {args.batch} rows, SQLite WAL synchronous=NORMAL")
     print(f"backend write:                     {write_rate:10,.0f} rows/s")
     ratio = e2e_rate / write_rate
     print(f"end to end (Zenoh → decode → commit): {e2e_rate:7,.0f} rows/s  (ratio to backend write {ratio:.2f})")
-    print(f"trajectory 36,000 points, rows:    {rows_ms:8.1f} ms")
-    print(f"trajectory 36,000 points, columns: {columns_ms:8.1f} ms")
-    print(f"trajectory 36,000 points, poses:   {poses_ms:8.1f} ms  (full Pose JSON)")
+    points = f"{args.points:,} points"
+    print(f"trajectory {points}, rows:    {rows_ms:8.1f} ms")
+    print(f"trajectory {points}, columns: {columns_ms:8.1f} ms")
+    print(f"trajectory {points}, poses:   {poses_ms:8.1f} ms  (full Pose JSON)")
     print(f"trajectory through a Zenoh get:    {zenoh_ms:8.1f} ms  (rows format, plain client)")
     print(
         f"targets: ≥ 100,000 rows/s {'met' if write_rate >= 100_000 else 'NOT met'};"
-        f" 36,000-point trajectory ≤ 50 ms {'met' if rows_ms <= 50 else 'NOT met'}"
+        f" {args.points:,}-point trajectory ≤ 50 ms {'met' if rows_ms <= 50 else 'NOT met'}"
     )
     return 0
 

@@ -3,18 +3,12 @@
 from __future__ import annotations
 
 import argparse
-import logging
-import threading
-import time
 
 from roomsense.agents.history.agent import HistoryAgent
-from roomsense.agents.history.backend import open_backend
-from roomsense.agents.runtime.deployment import load_deployment
-from roomsense.agents.session import open_session, overrides_from_args, stop_on_signals
+from roomsense.agents.history.backends import open_backend
+from roomsense.agents.runtime import load_deployment, run_agents
 
-from .command import Command, add_deployment_flag, add_zenoh_flags
-
-log = logging.getLogger(__name__)
+from .command import Command, add_deployment_flag, add_duration_flag, add_zenoh_flags, zenoh_overrides
 
 
 def _configure(parser: argparse.ArgumentParser) -> None:
@@ -23,7 +17,8 @@ def _configure(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--db",
         metavar="URL",
-        help="sqlite:///relative/path, sqlite:////absolute/path or postgresql://… (default: the deployment's)",
+        help="sqlite:///relative/path (relative to the current directory), sqlite:////absolute/path or"
+        " postgresql://… (default: the deployment's [history] db, relative to the deployment's folder)",
     )
     parser.add_argument(
         "--synchronous",
@@ -32,27 +27,17 @@ def _configure(parser: argparse.ArgumentParser) -> None:
         help="SQLite durability: NORMAL survives kill -9, FULL also power loss (default NORMAL)",
     )
     parser.add_argument("--no-backfill", action="store_true", help="do not ask object agents for missed messages")
-    parser.add_argument("--duration", type=float, metavar="S", help="stop after S seconds")
+    add_duration_flag(parser)
     add_zenoh_flags(parser)
 
 
 def _run(args: argparse.Namespace) -> int:
     deployment = load_deployment(args.deployment)
-    backend = open_backend(args.db or deployment.history.db, synchronous=args.synchronous)
-    stop = threading.Event()
+    url = args.db or deployment.resolve_url(deployment.history.db)
+    backend = open_backend(url, synchronous=args.synchronous)
     try:
-        with stop_on_signals(stop), open_session(deployment, **overrides_from_args(args)) as session:
-            agent = HistoryAgent(deployment, session, backend, agent_id=args.id, backfill=not args.no_backfill)
-            try:
-                if not args.no_backfill:
-                    live = agent.backfill_live_objects()
-                    log.info("history store %s up on %s; backfilling %d live objects", args.id, backend.url, len(live))
-                deadline = None if args.duration is None else time.monotonic() + args.duration
-                while not stop.wait(0.2):
-                    if deadline is not None and time.monotonic() >= deadline:
-                        break
-            finally:
-                agent.close()
+        agent = HistoryAgent(deployment, backend, agent_id=args.id, backfill=not args.no_backfill)
+        run_agents(agent, overrides=zenoh_overrides(args), duration_s=args.duration)
     finally:
         backend.close()
     return 0

@@ -1,7 +1,17 @@
 """The movement-history store: every pose and event of the room, durable and queryable by time.
 
-:mod:`.sqlite` is the reusable SQLite piece (WAL connection, migrations, batch
-writer); :mod:`.backend` defines the storage interface with its SQLite and
-PostgreSQL implementations; :mod:`.agent` subscribes, stores, backfills gaps
-from the object agents' rings and answers ``<prefix>/history/**``.
+==================  ===================================================================
+module              what
+==================  ===================================================================
+:mod:`.agent`       :class:`~.agent.HistoryAgent`, the agent that ties the parts together
+:mod:`.ingest`      samples → rows, sequence numbers per object
+:mod:`.backfill`    gap repair from the object agents' rings; lost vs. restarted
+:mod:`.gaps`        which numbers of each object are missing
+:mod:`.store`       rows committed in batches into a backend
+:mod:`.backends`    the storage interface, :func:`~.backends.open_backend`, SQLite, PostgreSQL
+:mod:`.queries`     answers to ``<prefix>/history/**``
+:mod:`.timeparse`   times and ``_time`` ranges of queries
+:mod:`.records`     the rows
+:mod:`.errors`      the store's exception hierarchy
+==================  ===================================================================
 """

@@ -2,14 +2,14 @@
 
 from __future__ import annotations
 
-from roomsense.agents.errors import AgentError
+from roomsense.agents.runtime.errors import AgentError, DatabaseError, QueryRefused
 
 
 class HistoryError(AgentError):
     """Base class of the history store's errors."""
 
 
-class BackendError(HistoryError):
+class BackendError(HistoryError, DatabaseError):
     """The database cannot be opened, migrated or written; the message names the database."""
 
 
@@ -17,9 +17,9 @@ class BackendUnavailable(BackendError):
     """The backend's driver is missing or its server cannot be reached."""
 
 
-class TimeSyntaxError(HistoryError, ValueError):
+class HistoryQueryError(HistoryError, QueryRefused, ValueError):
+    """A history query names an unknown key or carries a bad parameter; it is answered as an error reply."""
+
+
+class TimeSyntaxError(HistoryQueryError):
     """A time, duration or ``_time`` range could not be parsed; the message quotes it."""
-
-
-class HistoryQueryError(HistoryError, ValueError):
-    """A history query names an unknown key or carries a bad parameter."""

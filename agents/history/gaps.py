@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import threading
 from dataclasses import dataclass, field
 
 
@@ -55,11 +56,8 @@ class ObjectGaps:
     def missing_count(self) -> int:
         return sum(hi - lo + 1 for lo, hi in self.missing)
 
-    def give_up(self, upto: int | None = None) -> int:
-        """Forget the missing numbers (all, or those ``<= upto``); returns how many were forgotten."""
-        if upto is None:
-            lost, self.missing = self.missing_count(), []
-            return lost
+    def give_up(self, upto: int) -> int:
+        """Forget the missing numbers ``<= upto`` (a ring that no longer holds them); returns how many."""
         lost = 0
         kept: list[list[int]] = []
         for lo, hi in self.missing:
@@ -75,20 +73,15 @@ class ObjectGaps:
 
 
 class GapTracker:
-    """Per-object gap bookkeeping for the history store."""
+    """Per-object gap bookkeeping for the history store; the ingest and the backfill hold :attr:`lock` to use it."""
 
     def __init__(self, last_seqs: dict[str, int] | None = None) -> None:
         self.objects: dict[str, ObjectGaps] = {o: ObjectGaps(last=s) for o, s in (last_seqs or {}).items()}
+        self.lock = threading.Lock()
 
     def see(self, object_id: str, seq: int) -> bool:
-        gaps = self.objects.get(object_id)
-        if gaps is None:
-            gaps = self.objects[object_id] = ObjectGaps()
-        return gaps.see(seq)
-
-    def last(self, object_id: str) -> int | None:
-        gaps = self.objects.get(object_id)
-        return None if gaps is None else gaps.last
+        """Record ``seq`` of ``object_id``; True when it opened a gap (see :meth:`ObjectGaps.see`)."""
+        return self.get(object_id).see(seq)
 
     def get(self, object_id: str) -> ObjectGaps:
         gaps = self.objects.get(object_id)

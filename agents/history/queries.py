@@ -24,8 +24,8 @@ from typing import Any
 
 import msgspec
 
-from .backend import HistoryBackend
-from .errors import HistoryQueryError, TimeSyntaxError
+from .backends import HistoryBackend
+from .errors import HistoryQueryError
 from .timeparse import TimeRange, parse_instant, range_from_params
 
 MAX_POINTS = 1_000_000
@@ -59,13 +59,8 @@ class HistoryQueries:
         self._stats = stats or dict
 
     def answer(self, path: list[str], params: dict[str, str], now: float | None = None) -> Json:
+        """The reply to ``path`` with ``params``; a :class:`HistoryQueryError` says what is wrong with the query."""
         now = time.time() if now is None else now
-        try:
-            return self._route(path, params, now)
-        except TimeSyntaxError as exc:
-            raise HistoryQueryError(str(exc)) from None
-
-    def _route(self, path: list[str], params: dict[str, str], now: float) -> Json:
         match path:
             case ["objects"]:
                 return self.objects()

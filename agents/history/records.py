@@ -64,7 +64,7 @@ def pose_row(pose: Pose | Any, payload: bytes, arrival: float) -> PoseRow:
     """The row of a pose (a :class:`Pose` or a struct with its fields), made without ``PoseRow``'s slow ``__new__``."""
     p = pose
     values = (p.object, p.seq, p.time, arrival, p.x, p.y, p.heading, p.sigma_xy, p.estimator, payload)
-    return _new_tuple(PoseRow, values)  # type: ignore[no-any-return]
+    return _new_tuple(PoseRow, values)
 
 
 def event_ref(event: Any) -> str | None:

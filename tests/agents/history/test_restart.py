@@ -14,11 +14,11 @@ from typing import Any
 
 import zenoh
 
-from roomsense.agents.runtime.deployment import load_deployment
+from roomsense.agents.runtime import load_deployment
 from roomsense.protocol.deployment import Deployment
 
-from ..support.processes import kill_if_running, start_logged, start_object_agent, terminate_all
-from ..support.rooms import CARPET, cart
+from ...support.processes import kill_if_running, start_logged, start_object_agent, terminate_all
+from ...support.rooms import CARPET, cart
 
 
 def start_store(deployment_dir: Path, db: Path, log: Path) -> subprocess.Popen[bytes]:

@@ -8,10 +8,11 @@ import threading
 from collections.abc import Sequence
 from typing import Any
 
-from .backend import SqlHistoryBackend, split_rows
-from .errors import BackendError
-from .records import Row
-from .sqlite import migrate, open_sqlite, sqlite_path
+from roomsense.agents.history.errors import BackendError
+from roomsense.agents.history.records import Row
+from roomsense.agents.runtime.sqlite import migrate, open_sqlite, sqlite_path
+
+from .base import SqlHistoryBackend, split_rows
 
 MIGRATIONS = [
     """

@@ -4,45 +4,41 @@ from __future__ import annotations
 
 import time
 from collections.abc import Callable
-from pathlib import Path
 from typing import Any
 
 import msgspec
 import zenoh
 
-from roomsense.agents.context.agent import ContextAgent
 from roomsense.agents.history.agent import HistoryAgent
-from roomsense.agents.history.sqlite_backend import SqliteBackend
-from roomsense.agents.session import put_message, stamp
+from roomsense.agents.history.backends.sqlite import SqliteBackend
+from roomsense.agents.runtime import put_message, run_agents, stamp
 from roomsense.protocol.deployment import Deployment
-from roomsense.protocol.messages import ObjectMoved, PlayerEntered, Pose
+from roomsense.protocol.messages import ObjectMoved, PlayerEntered, Pose, ZoneEntered
 
-from ..support.replies import get_json
-
-
-def open_store(tmp_path: Path) -> SqliteBackend:
-    return SqliteBackend(f"sqlite:///{tmp_path}/history.sqlite3")
+from ...support.replies import get_json
 
 
 def test_every_stream_is_stored_and_queryable(
-    tmp_path: Path,
     deployment: Deployment,
     sessions: Callable[[], zenoh.Session],
     scripted: Callable[..., Any],
+    sqlite_backend: SqliteBackend,
     wait: Any,
 ) -> None:
     keys = deployment.keys
     client = sessions()
-    backend = open_store(tmp_path)
-    with HistoryAgent(deployment, sessions(), backend), ContextAgent(deployment, sessions()):
+    backend = sqlite_backend
+    with HistoryAgent(deployment, backend).start(sessions()):
         a = scripted("a")
         started = time.time()
         for i in range(20):
-            a.place(300.0 - 10 * i, 100.0, heading=float(i))  # walks into the stage (x <= 198)
+            a.place(300.0 - 10 * i, 100.0, heading=float(i))
+        now, hlc, _ = stamp(client)
+        put_message(client, keys.context_events(), ZoneEntered(object="a", seq=1, time=now, zone="stage", hlc=hlc))
         put_message(
             client, keys.floor_events("f1"), PlayerEntered(object="ada", seq=1, time=1.0, floor="f1", tile=3, tag="T")
         )
-        wait(lambda: backend.counts()["events"] >= 4, what="events stored")
+        wait(lambda: backend.counts()["events"] >= 3, what="events stored")
         wait(lambda: get_json(client, f"{keys.prefix}/history/objects/a/events?type=zone-entered"), what="zone event")
 
         published = [m.seq for m in a.agent.ring.snapshot(-1)["messages"]]
@@ -66,16 +62,17 @@ def test_every_stream_is_stored_and_queryable(
         assert stats["poses"] == 20 and stats["garbage"] == {} and stats["lost"] == 0
         bad = get_json(client, f"{keys.prefix}/history/objects/a/trajectory?_time=[yesterday..]")
         assert "not a time" in bad["error-reply"]["error"]
-    backend.close()
+        unknown = get_json(client, f"{keys.prefix}/history/nope")
+        assert "unknown history key 'nope'" in unknown["error-reply"]["error"]
 
 
 def test_duplicates_and_garbage_are_counted(
-    tmp_path: Path, deployment: Deployment, sessions: Callable[[], zenoh.Session], wait: Any
+    deployment: Deployment, sessions: Callable[[], zenoh.Session], sqlite_backend: SqliteBackend, wait: Any
 ) -> None:
     keys = deployment.keys
     publisher = sessions()
-    backend = open_store(tmp_path)
-    with HistoryAgent(deployment, sessions(), backend, backfill=False) as store:
+    backend = sqlite_backend
+    with HistoryAgent(deployment, backend, backfill=False).start(sessions()) as store:
         now, hlc, _ = stamp(publisher)
         pose = Pose(
             object="p",
@@ -93,31 +90,36 @@ def test_duplicates_and_garbage_are_counted(
         for _ in range(3):
             put_message(publisher, keys.object_pose("p"), pose)
         put_message(publisher, keys.object_events("p"), ObjectMoved(object="p", seq=2, time=now, pose=pose))
+        put_message(publisher, keys.object_pose("q"), pose)  # p's pose under q's key
         publisher.put(keys.object_pose("p"), b"\xff\xfe garbage")
         publisher.put(keys.object_events("p"), b'{"type": "object-moved", "object": "p"}')
         publisher.put(keys.context_events(), b'{"type": "zone-entered", "object": "p", "seq": 1, "time": 1, "zone": 3}')
-        wait(lambda: store.garbage.total == 3 and store.inserted + store.duplicates == 4, what="samples handled")
+        publisher.put(f"{keys.prefix}/objects/p/other", b"{}")
+        wait(lambda: store.garbage.total == 5 and store.inserted + store.duplicates == 4, what="samples handled")
         assert store.inserted == 2 and store.duplicates == 2
-        assert backend.seqs("p") == [1, 2]
-        reasons = store.stats()["garbage"]
-        assert reasons == {"undecodable payload": 3}
+        assert backend.seqs("p") == [1, 2] and backend.seqs("q") == []
+        assert store.stats()["garbage"] == {"undecodable payload": 4, "unexpected key": 1}
+        assert (f"{keys.prefix}/objects/q/pose", "undecodable payload: pose of 'p' published under object 'q'") in (
+            store.garbage.recent
+        )
         key, reason = store.garbage.last or ("", "")
-        assert key.startswith(keys.prefix) and reason.startswith("undecodable payload: bad json payload for")
-    backend.close()
+        assert key == f"{keys.prefix}/objects/p/other" and reason == "unexpected key"
+        stats = store.stats()
+        assert stats["received"] == 9 and stats["dropped"] == 0 and stats["backfill_requests"] == 0
 
 
 def test_backfill_on_start_and_after_a_gap(
-    tmp_path: Path,
     deployment: Deployment,
     sessions: Callable[[], zenoh.Session],
     scripted: Callable[..., Any],
+    sqlite_backend: SqliteBackend,
     wait: Any,
 ) -> None:
     a = scripted("a")
     for i in range(30):  # before the store runs: only the ring has these
         a.place(float(i), 10.0)
-    backend = open_store(tmp_path)
-    with HistoryAgent(deployment, sessions(), backend, backfill_delay_s=0.05) as store:
+    backend = sqlite_backend
+    with HistoryAgent(deployment, backend, backfill_delay_s=0.05).start(sessions()) as store:
         assert store.backfill_live_objects() == ["a"]
         expected = [m.seq for m in a.agent.ring.snapshot(-1)["messages"]]
         wait(lambda: backend.seqs("a") == expected, what="the ring backfilled on start")
@@ -128,19 +130,18 @@ def test_backfill_on_start_and_after_a_gap(
         a.place(500.0, 10.0)  # the next one arrives and shows the gap
         expected = [m.seq for m in a.agent.ring.snapshot(-1)["messages"]]
         wait(lambda: backend.seqs("a") == expected, what="the gap filled from the ring")
-        assert store.backfill_requests >= 2 and store.lost == 0
-    backend.close()
+        assert store.backfill_requests >= 2 and store.lost == 0 and store.backfilled >= 31
 
 
 def test_lost_messages_and_agent_restarts_are_told_apart(
-    tmp_path: Path,
     deployment: Deployment,
     sessions: Callable[[], zenoh.Session],
     scripted: Callable[..., Any],
+    sqlite_backend: SqliteBackend,
     wait: Any,
 ) -> None:
-    backend = open_store(tmp_path)
-    with HistoryAgent(deployment, sessions(), backend, backfill_delay_s=0.05) as store:
+    backend = sqlite_backend
+    with HistoryAgent(deployment, backend, backfill_delay_s=0.05).start(sessions()) as store:
         small = scripted("small", ring_size=4)
         small.place(1.0, 1.0)
         wait(lambda: backend.seqs("small"), what="the first message")
@@ -161,4 +162,19 @@ def test_lost_messages_and_agent_restarts_are_told_apart(
         wait(lambda: store.restarts == 1, what="the restart recognised")
         wait(lambda: len(backend.seqs("again")) >= 3, what="the second run stored")
         assert store.lost == 7  # the small ring's loss only (ten missed, three of them still in the ring)
-    backend.close()
+
+
+def test_run_backfills_the_live_objects_and_says_where_it_stores(
+    deployment: Deployment, scripted: Callable[..., Any], sqlite_backend: SqliteBackend
+) -> None:
+    a = scripted("a")
+    for i in range(5):
+        a.place(float(i), 10.0)
+    expected = [m.seq for m in a.agent.ring.snapshot(-1)["messages"]]
+    agent = HistoryAgent(deployment, sqlite_backend, backfill_delay_s=0.05)
+    said: list[str] = []
+    run_agents(agent, duration_s=1.5, announce=said.append)
+    assert said == [f"history agent main on lab/hist, storing into {sqlite_backend.url}"]
+    assert not agent.started
+    assert sqlite_backend.seqs("a") == expected
+    assert agent.backfill_requests == 1 and agent.backfilled == len(expected)

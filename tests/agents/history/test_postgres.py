@@ -13,6 +13,8 @@ from typing import Any
 import msgspec
 import pytest
 
+from roomsense.agents.history.agent import HistoryAgent
+from roomsense.agents.history.backends.postgres import PostgresBackend
 from roomsense.agents.history.errors import BackendUnavailable
 from roomsense.agents.history.queries import HistoryQueries
 from roomsense.agents.history.records import event_row, pose_row
@@ -26,9 +28,7 @@ URL = os.environ.get("ROOMSENSE_POSTGRES_URL", "postgresql://postgres@127.0.0.1:
 
 
 @pytest.fixture
-def backend() -> Iterator[Any]:
-    from roomsense.agents.history.postgres_backend import PostgresBackend
-
+def backend() -> Iterator[PostgresBackend]:
     schema = f"roomsense_test_{uuid.uuid4().hex[:12]}"
     try:
         with psycopg.connect(URL, autocommit=True, connect_timeout=3) as admin:
@@ -83,10 +83,8 @@ def test_idempotent_writes_and_queries(backend: Any) -> None:
 
 
 def test_history_agent_on_postgres(backend: Any, deployment: Any, sessions: Any, scripted: Any, wait: Any) -> None:
-    from roomsense.agents.history.agent import HistoryAgent
-
     client = sessions()
-    with HistoryAgent(deployment, sessions(), backend) as store:
+    with HistoryAgent(deployment, backend).start(sessions()) as store:
         walker = scripted("w")
         for i in range(10):
             walker.place(10.0 * i, 5.0)
@@ -96,3 +94,5 @@ def test_history_agent_on_postgres(backend: Any, deployment: Any, sessions: Any,
         body = msgspec.json.decode(replies[0].ok.payload.to_bytes())
         assert [row[1] for row in body["rows"]] == [10.0 * i for i in range(10)]
         assert store.garbage.total == 0
+        assert store.describe().endswith(f"storing into {backend.redacted_url}") and "@" in backend.url
+        assert backend.redacted_url.startswith("postgresql://…@") and "postgres@" not in backend.redacted_url

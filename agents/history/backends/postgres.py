@@ -5,9 +5,10 @@ from __future__ import annotations
 from collections.abc import Sequence
 from typing import Any
 
-from .backend import SqlHistoryBackend, split_rows
-from .errors import BackendError, BackendUnavailable
-from .records import Row
+from roomsense.agents.history.errors import BackendError, BackendUnavailable
+from roomsense.agents.history.records import Row
+
+from .base import SqlHistoryBackend, split_rows
 
 SCHEMA = [
     """
@@ -51,8 +52,17 @@ class PostgresBackend(SqlHistoryBackend):
                     cur.execute(statement)
             self._writer.commit()
         except psycopg.OperationalError as exc:
-            raise BackendUnavailable(f"cannot reach PostgreSQL at {_redact(url)}: {exc}") from exc
+            raise BackendUnavailable(f"cannot reach PostgreSQL at {self.redacted_url}: {exc}") from exc
         super().__init__()
+
+    @property
+    def redacted_url(self) -> str:
+        """The URL without its user and password."""
+        head, at, tail = self.url.rpartition("@")
+        if not at:
+            return self.url
+        scheme, _, _ = head.partition("://")
+        return f"{scheme}://…@{tail}"
 
     def _connect_reader(self) -> Any:
         return self._psycopg.connect(self.url, autocommit=True, connect_timeout=5)
@@ -64,7 +74,8 @@ class PostgresBackend(SqlHistoryBackend):
             return cur.fetchall()
 
     def _bound(self, t: float) -> float:
-        return _finite(t)
+        """PostgreSQL takes 'Infinity' too, but a bounded number keeps the index range plain."""
+        return max(-1e300, min(1e300, t))
 
     def write(self, rows: Sequence[Row]) -> int:
         poses, events = split_rows(rows)
@@ -86,18 +97,5 @@ class PostgresBackend(SqlHistoryBackend):
             self._writer.commit()
         except self._psycopg.Error as exc:
             self._writer.rollback()
-            raise BackendError(f"{_redact(self.url)}: writing {len(rows)} rows failed: {exc}") from exc
+            raise BackendError(f"{self.redacted_url}: writing {len(rows)} rows failed: {exc}") from exc
         return new
-
-
-def _finite(value: float) -> float:
-    """PostgreSQL takes 'Infinity' too, but a bounded number keeps the index range plain."""
-    return max(-1e300, min(1e300, value))
-
-
-def _redact(url: str) -> str:
-    head, at, tail = url.rpartition("@")
-    if not at:
-        return url
-    scheme, _, _ = head.partition("://")
-    return f"{scheme}://…@{tail}"

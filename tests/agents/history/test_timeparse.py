@@ -6,7 +6,7 @@ from datetime import UTC, datetime
 
 import pytest
 
-from roomsense.agents.history.errors import TimeSyntaxError
+from roomsense.agents.history.errors import HistoryQueryError, TimeSyntaxError
 from roomsense.agents.history.timeparse import (
     EPSILON,
     TimeRange,
@@ -15,6 +15,7 @@ from roomsense.agents.history.timeparse import (
     parse_time_range,
     range_from_params,
 )
+from roomsense.agents.runtime import QueryRefused, query_params
 
 NOW = 1_765_569_600.0  # 2025-12-12T20:00:00Z
 
@@ -84,9 +85,13 @@ def test_params_prefer_time_selector_then_from_to() -> None:
 
 
 def test_selector_parameters_reach_the_parser_intact() -> None:
-    from roomsense.agents.context.params import query_params
-
     params = query_params("lab/r/history/objects/a/trajectory?_time=[now(-1h)..now(-10s)];format=columns")
     assert params == {"_time": "[now(-1h)..now(-10s)]", "format": "columns"}
     assert parse_time_range(params["_time"], NOW) == TimeRange(NOW - 3600, NOW - 10)
     assert query_params("k?from=1&to=2") == {"from": "1", "to": "2"}
+
+
+def test_a_bad_time_is_a_refused_query() -> None:
+    with pytest.raises(TimeSyntaxError) as caught:
+        parse_instant("soon", NOW)
+    assert isinstance(caught.value, HistoryQueryError) and isinstance(caught.value, QueryRefused)

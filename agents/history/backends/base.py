@@ -1,4 +1,4 @@
-"""The storage interface of the history store and the URL that picks an implementation."""
+"""The storage interface of the history store, and the reads its SQL backends share."""
 
 from __future__ import annotations
 
@@ -7,20 +7,26 @@ from abc import ABC, abstractmethod
 from collections.abc import Sequence
 from typing import Any
 
-from .errors import BackendError
-from .records import EventRow, PoseRow, Row
+from roomsense.agents.history.records import EventRow, PoseRow, Row
 
 INTERVAL_KINDS = ("zone-entered", "zone-left", "object-lost")
+"""The context events that open and close zone intervals."""
 
 
 class HistoryBackend(ABC):
     """Durable, idempotent storage of pose and event rows, with the reads the queries need.
 
-    ``write`` may be called from one writer thread; the read methods from any
-    thread, concurrently with writes.
+    ``write`` may be called from one writer thread at a time; the read methods
+    from any thread, concurrently with writes.
     """
 
     url: str
+    """The URL the backend was opened with."""
+
+    @property
+    def redacted_url(self) -> str:
+        """The URL as it may be shown in logs and messages (no credentials)."""
+        return self.url
 
     @abstractmethod
     def write(self, rows: Sequence[Row]) -> int:
@@ -88,8 +94,8 @@ class SqlHistoryBackend(HistoryBackend):
     connection.
     """
 
-    #: Where :meth:`trajectory` reads from (a backend may name an index here).
     trajectory_source = "poses"
+    """Where :meth:`trajectory` reads from (a backend may name an index here)."""
     _writer: Any
 
     def __init__(self) -> None:
@@ -136,7 +142,7 @@ class SqlHistoryBackend(HistoryBackend):
     def trajectory(
         self, object_id: str, start: float, end: float, limit: int
     ) -> list[tuple[float, float, float, float | None, int]]:
-        return self._rows(  # type: ignore[return-value]
+        return self._rows(
             f"SELECT t_obs, x, y, heading, seq FROM {self.trajectory_source}"
             " WHERE object = ? AND t_obs >= ? AND t_obs <= ? ORDER BY t_obs LIMIT ?",
             (object_id, self._bound(start), self._bound(end), limit),
@@ -191,12 +197,12 @@ class SqlHistoryBackend(HistoryBackend):
         if object_id is not None:
             where.append("object = ?")
             params.append(object_id)
-        return self._rows(  # type: ignore[return-value]
+        return self._rows(
             f"SELECT object, kind, ref, t_obs FROM events WHERE {' AND '.join(where)} ORDER BY t_obs, seq", params
         )
 
     def objects(self) -> list[tuple[str, int, float, float, int]]:
-        return self._rows(  # type: ignore[return-value]
+        return self._rows(
             "SELECT object, COUNT(*), MIN(t_obs), MAX(t_obs), MAX(seq) FROM poses GROUP BY object ORDER BY object"
         )
 
@@ -217,28 +223,3 @@ class SqlHistoryBackend(HistoryBackend):
 def split_rows(rows: Sequence[Row]) -> tuple[list[PoseRow], list[EventRow]]:
     """The pose rows and the event rows of a batch, each in batch order."""
     return [row for row in rows if type(row) is PoseRow], [row for row in rows if type(row) is EventRow]
-
-
-def open_backend(url: str, *, synchronous: str = "NORMAL") -> HistoryBackend:
-    """``sqlite:///path`` (stdlib sqlite3) or ``postgresql://…`` (psycopg, the ``postgres`` extra)."""
-    if url.startswith(("postgresql://", "postgres://")):
-        from .postgres_backend import PostgresBackend
-
-        return PostgresBackend(url)
-    if url.startswith("sqlite://") or "://" not in url:
-        from .sqlite_backend import SqliteBackend
-
-        return SqliteBackend(url, synchronous=synchronous)
-    raise BackendError(f"unknown history database URL {url!r} (use sqlite:///path or postgresql://…)")
-
-
-__all__ = [
-    "INTERVAL_KINDS",
-    "EventRow",
-    "HistoryBackend",
-    "PoseRow",
-    "Row",
-    "SqlHistoryBackend",
-    "open_backend",
-    "split_rows",
-]

@@ -1,22 +1,21 @@
-"""The SQLite store: idempotent batched writes, the reusable SQLite pieces, gap tracking and the history queries."""
+"""The SQLite backend and the queries over it: URLs, idempotent writes, gap tracking, every history key."""
 
 from __future__ import annotations
 
-import sqlite3
-import threading
-import time
+import subprocess
+import sys
 from pathlib import Path
 
 import msgspec
 import pytest
 
-from roomsense.agents.history.backend import open_backend
+from roomsense.agents.history.backends import open_backend
+from roomsense.agents.history.backends.sqlite import SqliteBackend
 from roomsense.agents.history.errors import BackendError, BackendUnavailable, HistoryQueryError
 from roomsense.agents.history.gaps import ObjectGaps
 from roomsense.agents.history.queries import HistoryQueries
 from roomsense.agents.history.records import event_row, pose_row
-from roomsense.agents.history.sqlite import BatchWriter, migrate, open_sqlite, sqlite_path
-from roomsense.agents.history.sqlite_backend import SqliteBackend
+from roomsense.agents.runtime import DatabaseError
 from roomsense.protocol import codec
 from roomsense.protocol.messages import ObjectLost, ObjectPlaced, Pose, ZoneEntered, ZoneLeft
 
@@ -48,21 +47,32 @@ def rows_of(*messages):  # type: ignore[no-untyped-def]
     return rows
 
 
-@pytest.fixture
-def backend(tmp_path: Path):  # type: ignore[no-untyped-def]
-    store = SqliteBackend(f"sqlite:///{tmp_path}/h.sqlite3")
-    yield store
-    store.close()
-
-
-def test_sqlite_urls() -> None:
-    assert sqlite_path("sqlite:///var/h.sqlite3") == "var/h.sqlite3"
-    assert sqlite_path("sqlite:////tmp/h.sqlite3") == "/tmp/h.sqlite3"
-    assert sqlite_path("plain/file.db") == "plain/file.db"
-    with pytest.raises(BackendError, match="sqlite:///relative"):
-        sqlite_path("sqlite://host/x")
+def test_database_urls(tmp_path: Path) -> None:
     with pytest.raises(BackendError, match="unknown history database URL"):
         open_backend("mysql://x")
+    with pytest.raises(DatabaseError, match="sqlite:///relative"):
+        open_backend("sqlite://host/x")
+    with pytest.raises(BackendError, match="needs a file database"):
+        open_backend("sqlite:///:memory:")
+    assert issubclass(BackendError, DatabaseError)
+    backend = open_backend(str(tmp_path / "plain.sqlite3"))
+    assert isinstance(backend, SqliteBackend) and backend.redacted_url == str(tmp_path / "plain.sqlite3")
+    backend.close()
+
+
+def test_open_backend_imports_only_the_chosen_backend(tmp_path: Path) -> None:
+    script = (
+        "import sys\n"
+        "from roomsense.agents.history.backends import open_backend\n"
+        f"open_backend('sqlite:///{tmp_path}/h.sqlite3').close()\n"
+        "print(sorted(m for m in sys.modules if m.startswith(('roomsense.agents.history.backends', 'psycopg'))))\n"
+    )
+    loaded = subprocess.run([sys.executable, "-c", script], check=True, capture_output=True, text=True).stdout
+    assert loaded.split() == [
+        "['roomsense.agents.history.backends',",
+        "'roomsense.agents.history.backends.base',",
+        "'roomsense.agents.history.backends.sqlite']",
+    ]
 
 
 def test_postgres_backend_reports_what_is_missing() -> None:
@@ -76,77 +86,15 @@ def test_postgres_backend_reports_what_is_missing() -> None:
             open_backend("postgresql://127.0.0.1:1/none")
 
 
-def test_open_sqlite_uses_wal_and_migrations_run_once(tmp_path: Path) -> None:
-    conn = open_sqlite(tmp_path / "sub" / "x.sqlite3")
-    assert conn.execute("PRAGMA journal_mode").fetchone()[0] == "wal"
-    migrations = ["CREATE TABLE a (x INTEGER)", "CREATE TABLE b (y TEXT); CREATE INDEX b_y ON b (y);"]
-    assert migrate(conn, migrations) == 2
-    assert migrate(conn, migrations) == 2
-    assert migrate(conn, [*migrations, "ALTER TABLE a ADD COLUMN z TEXT"]) == 3
-    assert [r[1] for r in conn.execute("PRAGMA table_info(a)")] == ["x", "z"]
-    with pytest.raises(BackendError, match="newer than this program"):
-        migrate(conn, migrations)
-    with pytest.raises(BackendError, match="migration 4 failed"):
-        migrate(conn, [*migrations, "ALTER TABLE a ADD COLUMN z TEXT", "CREATE TABLE broken ("])
-    assert conn.execute("PRAGMA user_version").fetchone()[0] == 3
-    conn.close()
-
-
-def test_inserts_are_idempotent_per_object_and_seq(backend: SqliteBackend) -> None:
+def test_inserts_are_idempotent_per_object_and_seq(sqlite_backend: SqliteBackend) -> None:
     poses = [make_pose("a", seq, 100.0 + seq) for seq in range(1, 11)]
     placed = ObjectPlaced(object="a", seq=11, time=111.0, pose=poses[-1])
-    assert backend.write(rows_of(*poses, placed)) == 11
-    assert backend.write(rows_of(*poses[3:], placed)) == 0
-    assert backend.write(rows_of(make_pose("b", 5, 100.0), *poses[:2])) == 1
-    assert backend.seqs("a") == list(range(1, 12))
-    assert backend.last_seqs() == {"a": 11, "b": 5}
-    assert backend.counts() == {"poses": 11, "events": 1}
-
-
-def test_batch_writer_flushes_by_size_and_by_time(backend: SqliteBackend) -> None:
-    batches: list[int] = []
-
-    def sink(rows: list) -> None:  # type: ignore[type-arg]
-        batches.append(len(rows))
-        backend.write(rows)
-
-    writer = BatchWriter(sink, batch_rows=100, batch_ms=20.0)
-    writer.submit_many(rows_of(*[make_pose("a", seq, float(seq)) for seq in range(250)]))
-    assert writer.flush()
-    writer.submit(rows_of(make_pose("a", 1000, 1000.0))[0])
-    assert writer.flush()
-    writer.close()
-    assert sum(batches) == 251 and max(batches) <= 250
-    assert len(backend.seqs("a")) == 251
-
-
-def test_batch_writer_commits_a_lone_row_within_batch_ms(backend: SqliteBackend) -> None:
-    writer = BatchWriter(backend.write, batch_rows=1000, batch_ms=10.0)
-    writer.submit(rows_of(make_pose("lone", 1, 1.0))[0])
-    deadline = time.monotonic() + 10.0
-    while writer.written == 0 and time.monotonic() < deadline:
-        time.sleep(0.005)
-    writer.close()
-    assert backend.seqs("lone") == [1]
-
-
-def test_batch_writer_keeps_a_failed_batch_and_retries(backend: SqliteBackend) -> None:
-    failures = [2]
-    lock = threading.Lock()
-
-    def flaky(rows: list) -> None:  # type: ignore[type-arg]
-        with lock:
-            if failures[0]:
-                failures[0] -= 1
-                raise sqlite3.OperationalError("database is locked")
-        backend.write(rows)
-
-    writer = BatchWriter(flaky, batch_rows=10, batch_ms=5.0)
-    writer.submit_many(rows_of(*[make_pose("a", seq, float(seq)) for seq in range(30)]))
-    assert writer.flush(timeout=10.0)
-    writer.close()
-    assert writer.failures == 2
-    assert backend.seqs("a") == list(range(30))
+    assert sqlite_backend.write(rows_of(*poses, placed)) == 11
+    assert sqlite_backend.write(rows_of(*poses[3:], placed)) == 0
+    assert sqlite_backend.write(rows_of(make_pose("b", 5, 100.0), *poses[:2])) == 1
+    assert sqlite_backend.seqs("a") == list(range(1, 12))
+    assert sqlite_backend.last_seqs() == {"a": 11, "b": 5}
+    assert sqlite_backend.counts() == {"poses": 11, "events": 1}
 
 
 def test_gaps_open_and_close() -> None:
@@ -167,10 +115,10 @@ def test_gaps_open_and_close() -> None:
     assert gaps.missing == [[13, 19]]
 
 
-def test_trajectory_formats(backend: SqliteBackend) -> None:
+def test_trajectory_formats(sqlite_backend: SqliteBackend) -> None:
     poses = [make_pose("a", seq, 1000.0 + seq, x=float(seq)) for seq in range(100)]
-    backend.write(rows_of(*poses))
-    queries = HistoryQueries(backend)
+    sqlite_backend.write(rows_of(*poses))
+    queries = HistoryQueries(sqlite_backend)
     rows = msgspec.json.decode(queries.answer(["objects", "a", "trajectory"], {"from": "1010", "to": "1019.5"}))
     assert rows["count"] == 10 and rows["fields"] == ["t", "x", "y", "heading", "seq"]
     assert rows["rows"][0] == [1010.0, 10.0, 0.0, 90.0, 10]
@@ -190,11 +138,11 @@ def test_trajectory_formats(backend: SqliteBackend) -> None:
         queries.answer(["objects", "a", "trajectory"], {"from": "soon"})
 
 
-def test_where_at_and_events(backend: SqliteBackend) -> None:
+def test_where_at_and_events(sqlite_backend: SqliteBackend) -> None:
     poses = [make_pose("a", seq, 1000.0 + 10 * seq, x=float(seq)) for seq in range(5)]
     placed = ObjectPlaced(object="a", seq=5, time=1045.0, pose=poses[-1])
-    backend.write(rows_of(*poses, placed))
-    queries = HistoryQueries(backend)
+    sqlite_backend.write(rows_of(*poses, placed))
+    queries = HistoryQueries(sqlite_backend)
     at = msgspec.json.decode(queries.answer(["objects", "a", "at"], {"t": "1025"}))
     assert at["pose"]["seq"] == 2 and at["t"] == 1025.0
     assert msgspec.json.decode(queries.answer(["objects", "a", "at"], {"t": "10"}))["pose"] is None
@@ -207,8 +155,8 @@ def test_where_at_and_events(backend: SqliteBackend) -> None:
         queries.answer(["nope"], {})
 
 
-def test_zone_visits_and_time_per_zone(backend: SqliteBackend) -> None:
-    backend.write(
+def test_zone_visits_and_time_per_zone(sqlite_backend: SqliteBackend) -> None:
+    sqlite_backend.write(
         rows_of(
             ZoneEntered(object="a", seq=1, time=100.0, zone="stage"),
             ZoneEntered(object="b", seq=2, time=110.0, zone="stage"),
@@ -219,7 +167,7 @@ def test_zone_visits_and_time_per_zone(backend: SqliteBackend) -> None:
             ZoneEntered(object="c", seq=7, time=300.0, zone="stage"),
         )
     )
-    queries = HistoryQueries(backend)
+    queries = HistoryQueries(sqlite_backend)
     visitors = msgspec.json.decode(queries.answer(["zones", "stage", "objects"], {"from": "120", "to": "250"}, now=1e9))
     assert sorted(visitors["objects"]) == ["a", "b"]
     assert visitors["objects"]["a"]["intervals"] == [[120.0, 130.0], [200.0, 250.0]]
@@ -231,9 +179,9 @@ def test_zone_visits_and_time_per_zone(backend: SqliteBackend) -> None:
     assert still_open["zones"]["stage"]["seconds"] == pytest.approx(10.0)
 
 
-def test_objects_and_stats(backend: SqliteBackend) -> None:
-    backend.write(rows_of(make_pose("a", 1, 10.0), make_pose("a", 2, 20.0), make_pose("b", 7, 15.0)))
-    queries = HistoryQueries(backend, stats=lambda: {"garbage": {}})
+def test_objects_and_stats(sqlite_backend: SqliteBackend) -> None:
+    sqlite_backend.write(rows_of(make_pose("a", 1, 10.0), make_pose("a", 2, 20.0), make_pose("b", 7, 15.0)))
+    queries = HistoryQueries(sqlite_backend, stats=lambda: {"garbage": {}})
     assert msgspec.json.decode(queries.answer(["objects"], {})) == [
         {"object": "a", "poses": 2, "first": 10.0, "last": 20.0, "last_seq": 2},
         {"object": "b", "poses": 1, "first": 15.0, "last": 15.0, "last_seq": 7},
