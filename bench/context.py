@@ -1,6 +1,7 @@
 """Context agent throughput: pose updates per second through the real Zenoh subscriber path, and rebuild time.
 
-Run by hand: ``.venv/bin/python bench/context.py [--objects 200] [--poses 300000]``.
+Run by hand: ``.venv/bin/python bench/context.py [--objects 200] [--poses 300000]``; ``--quick`` runs
+every measure once at tiny sizes, in a few seconds, to show that the paths still work.
 
 * ``ingest``: a publisher in another process (spawned) puts pre-encoded Pose
   samples of N objects walking in a 40 m x 40 m hall with 20 zones; the
@@ -19,11 +20,13 @@ Figures are medians of ``--runs`` runs; the machine is shared, so compare the ra
 from __future__ import annotations
 
 import argparse
+import math
 import multiprocessing as mp
 import random
 import statistics
 import sys
 import time
+from dataclasses import dataclass
 from pathlib import Path
 
 import msgspec
@@ -32,12 +35,44 @@ import zenoh
 from roomsense.agents.context.agent import ContextAgent
 from roomsense.agents.context.state import ContextState
 from roomsense.agents.object.agent import ObjectAgent
-from roomsense.agents.session import open_session, stamp
+from roomsense.agents.runtime import open_session, stamp
 from roomsense.protocol import codec
 from roomsense.protocol.deployment import ObjectConfig, ReaderConfig, parse_deployment
 from roomsense.protocol.messages import Pose, Scan, TagRead
 
 HALL_CM = 4000.0
+CM2_PER_OBJECT = 80_000.0
+"""The density of the scaling measures: one object per 8 m²."""
+
+
+@dataclass(frozen=True)
+class Sizes:
+    objects: int = 200
+    poses: int = 300_000
+    runs: int = 3
+    rebuild_objects: int = 100
+    density_small: int = 100
+    density_large: int = 2000
+    density_poses: int = 60_000
+    idle_s: float = 2.0
+    """How long the ingest stays idle before the run counts as finished."""
+
+
+QUICK = Sizes(
+    objects=20,
+    poses=3000,
+    runs=1,
+    rebuild_objects=5,
+    density_small=20,
+    density_large=200,
+    density_poses=2000,
+    idle_s=1.0,
+)
+
+
+def hall_for(objects: int) -> float:
+    """The side of a square hall holding ``objects`` at the scaling density."""
+    return math.sqrt(objects * CM2_PER_OBJECT)
 
 
 def deployment_text(endpoint: str) -> str:
@@ -103,20 +138,20 @@ def publisher(endpoint: str, objects: int, count: int, ready: mp.Event, go: mp.E
             pub.undeclare()
 
 
-def bench_ingest(endpoint: str, objects: int, count: int) -> tuple[float, int, int]:
+def bench_ingest(endpoint: str, objects: int, count: int, idle_s: float) -> tuple[float, int, int]:
     deployment = parse_deployment(deployment_text(endpoint))
     ctx = mp.get_context("spawn")
     ready, go = ctx.Event(), ctx.Event()
     proc = ctx.Process(target=publisher, args=(endpoint, objects, count, ready, go))
     proc.start()
-    with open_session(deployment) as session, ContextAgent(deployment, session) as agent:
+    with open_session(deployment) as session, ContextAgent(deployment).start(session) as agent:
         ready.wait(60)
         time.sleep(0.5)
         go.set()
         first = last = None
         seen = 0
         idle_since = time.monotonic()
-        while time.monotonic() - idle_since < 2.0:
+        while time.monotonic() - idle_since < idle_s:
             handled = agent.ingest.handled
             now = time.monotonic()
             if handled != seen:
@@ -190,16 +225,14 @@ def bench_rebuild(endpoint: str, objects: int) -> float:
                 estimator="rigid",
             )
             obj = ObjectConfig(id=f"r{i}", a=40.0, b=40.0, readers=(ReaderConfig(id="R1", offset=(0.0, 0.0)),))
-            agent = ObjectAgent(
-                objects_session, deployment.keys, obj, deployment.agent, lambda _s, p=pose: p, keepalive_s=3600.0
-            )
+            agent = ObjectAgent(deployment, obj, lambda _s, p=pose: p, keepalive_s=3600.0).start(objects_session)
             now, _, timestamp = stamp(objects_session)
             agent.process(Scan(object=obj.id, seq=1, time=now, reads=(TagRead("R1", now),)), timestamp)
             agents.append(agent)
         time.sleep(0.5)
         with open_session(deployment) as session:
             started = time.perf_counter()
-            with ContextAgent(deployment, session) as context:
+            with ContextAgent(deployment).start(session) as context:
                 restored = context.rebuild()
                 elapsed = time.perf_counter() - started
             assert restored == objects, (restored, objects)
@@ -234,9 +267,7 @@ def bench_kill_restart(endpoint: str, objects: int, runs: int) -> list[float]:
                 readers=("R1",),
                 estimator="rigid",
             )
-            agent = ObjectAgent(
-                session, deployment.keys, obj, deployment.agent, lambda _s, p=pose: p, keepalive_s=3600.0
-            )
+            agent = ObjectAgent(deployment, obj, lambda _s, p=pose: p, keepalive_s=3600.0).start(session)
             now, _, timestamp = stamp(session)
             agent.process(Scan(object=obj.id, seq=1, time=now, reads=(TagRead("R1", now),)), timestamp)
             agents.append(agent)
@@ -272,45 +303,57 @@ def bench_kill_restart(endpoint: str, objects: int, runs: int) -> list[float]:
 
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--objects", type=int, default=200)
-    parser.add_argument("--poses", type=int, default=300_000)
-    parser.add_argument("--runs", type=int, default=3)
-    parser.add_argument("--rebuild-objects", type=int, default=100)
+    parser.add_argument("--objects", type=int, default=Sizes.objects)
+    parser.add_argument("--poses", type=int, default=Sizes.poses)
+    parser.add_argument("--runs", type=int, default=Sizes.runs)
+    parser.add_argument("--rebuild-objects", type=int, default=Sizes.rebuild_objects)
+    parser.add_argument("--quick", action="store_true", help="every measure once at tiny sizes (a few seconds)")
     args = parser.parse_args()
+    sizes = (
+        QUICK
+        if args.quick
+        else Sizes(objects=args.objects, poses=args.poses, runs=args.runs, rebuild_objects=args.rebuild_objects)
+    )
     sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))
-    from conftest import free_port, loopback_config
+    from support.network import free_port, loopback_config
 
+    runs = range(sizes.runs)
+    small_hall, large_hall = hall_for(sizes.density_small), hall_for(sizes.density_large)
     endpoint = f"tcp/127.0.0.1:{free_port()}"
     with zenoh.open(loopback_config("router", listen=[endpoint])):
-        ingest = [bench_ingest(endpoint, args.objects, args.poses) for _ in range(args.runs)]
-        state_only = [bench_state_only(args.objects, args.poses // 3, endpoint) for _ in range(args.runs)]
-        rebuilds = [bench_rebuild(endpoint, args.rebuild_objects) for _ in range(args.runs)]
+        ingest = [bench_ingest(endpoint, sizes.objects, sizes.poses, sizes.idle_s) for _ in runs]
+        state_only = [bench_state_only(sizes.objects, sizes.poses // 3, endpoint) for _ in runs]
+        rebuilds = [bench_rebuild(endpoint, sizes.rebuild_objects) for _ in runs]
         # same density (one object per 8 m²), 20x the objects: the per-update cost should not grow
-        small = [bench_state_only(100, 60_000, endpoint, 2828.0, facing=False) for _ in range(args.runs)]
-        facing_small = bench_facing_per_object(100, 2828.0, endpoint, args.runs)
-        facing_large = bench_facing_per_object(2000, 12649.0, endpoint, args.runs)
-        restarts = bench_kill_restart(endpoint, args.rebuild_objects, args.runs)
-        large = [bench_state_only(2000, 60_000, endpoint, 12649.0, facing=False) for _ in range(args.runs)]
+        small = [
+            bench_state_only(sizes.density_small, sizes.density_poses, endpoint, small_hall, facing=False) for _ in runs
+        ]
+        facing_small = bench_facing_per_object(sizes.density_small, small_hall, endpoint, sizes.runs)
+        facing_large = bench_facing_per_object(sizes.density_large, large_hall, endpoint, sizes.runs)
+        restarts = bench_kill_restart(endpoint, sizes.rebuild_objects, sizes.runs)
+        large = [
+            bench_state_only(sizes.density_large, sizes.density_poses, endpoint, large_hall, facing=False) for _ in runs
+        ]
     rate = statistics.median(r for r, _, _ in ingest)
     alone = statistics.median(state_only)
-    print(f"objects {args.objects}, zones 20, poses per run {args.poses}, runs {args.runs} (medians)")
+    print(f"objects {sizes.objects}, zones 20, poses per run {sizes.poses}, runs {sizes.runs} (medians)")
     print(f"ingest through Zenoh (decode + update):  {rate:10,.0f} poses/s  (handled {ingest[0][1]:,} in run 1)")
     print(f"state only (decode + update, no Zenoh):  {alone:10,.0f} poses/s")
     print(f"ratio Zenoh path / state only:           {rate / alone:10.2f}")
     print(f"context events published per run:        {statistics.median(e for _, _, e in ingest):10,.0f}")
     rebuild_ms = statistics.median(rebuilds) * 1000
-    print(f"rebuild of {args.rebuild_objects} objects (new agent, tokens + state get): {rebuild_ms:.0f} ms")
+    print(f"rebuild of {sizes.rebuild_objects} objects (new agent, tokens + state get): {rebuild_ms:.0f} ms")
     small_rate, large_rate = statistics.median(small), statistics.median(large)
     print(
-        f"zones + proximity only, 100 vs 2000 objects at equal density: {small_rate:,.0f} vs {large_rate:,.0f}"
-        f" poses/s (ratio {large_rate / small_rate:.2f})"
+        f"zones + proximity only, {sizes.density_small} vs {sizes.density_large} objects at equal density:"
+        f" {small_rate:,.0f} vs {large_rate:,.0f} poses/s (ratio {large_rate / small_rate:.2f})"
     )
     print(
-        f"facing per moved object, 100 vs 2000 objects at equal density: {facing_small:.1f} vs {facing_large:.1f} µs"
-        f" (ratio {facing_large / facing_small:.2f})"
+        f"facing per moved object, {sizes.density_small} vs {sizes.density_large} objects at equal density:"
+        f" {facing_small:.1f} vs {facing_large:.1f} µs (ratio {facing_large / facing_small:.2f})"
     )
     print(
-        f"kill -9 + restart of the context agent process, {args.rebuild_objects} objects, none moving:"
+        f"kill -9 + restart of the context agent process, {sizes.rebuild_objects} objects, none moving:"
         f" state complete {statistics.median(restarts):.2f} s after the spawn (interpreter start included)"
     )
     print(f"target ≥ 50,000 poses/s: {'met' if rate >= 50_000 else 'NOT met'}")

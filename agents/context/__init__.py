@@ -1,7 +1,15 @@
 """The context-management agent: the room's current state, derived context events and their queries.
 
-:class:`~.state.ContextState` is the pure, I/O-free core (latest poses, zones
-with hysteresis, proximity, facing, liveness, floor tiles, k-nearest
-queries); :mod:`.agent` wires it to Zenoh; :mod:`.kqml_provider` answers
-KQML questions from it.
+=====================  =====================================================================
+module                 what
+=====================  =====================================================================
+:mod:`.agent`          :class:`~.agent.ContextAgent`: the streams in, events and answers out
+:mod:`.intake`         samples and token changes decoded onto the state
+:mod:`.rebuild`        the state gathered from the live agents at start
+:mod:`.queries`        answers to ``<prefix>/context/**``
+:mod:`.kqml_provider`  KQML questions and tells on the live state
+:mod:`.watchers`       callbacks told which predicates changed
+:mod:`.state`          the pure, I/O-free state, one part per rule (see its package)
+:mod:`.errors`         ``ContextError`` and ``QueryError``
+=====================  =====================================================================
 """

@@ -1,14 +1,15 @@
 """The context-management agent: Zenoh in, :class:`~.state.ContextState` inside, context events and queries out.
 
-Samples are batched off Zenoh's receive path (:class:`~.ingest.BatchIngest`);
-the worker decodes them, updates the state under a lock, publishes the derived
-events on ``<prefix>/context/events`` in order, and tells watchers which
-predicates changed (once per batch). Facing is evaluated on the worker every
-``facing_tick_s`` for the objects that moved.
+Samples and token changes go through one :class:`~roomsense.agents.runtime.SampleWorker`
+in batches; :class:`~.intake.Intake` decodes them onto the state under the
+agent's lock, the derived events are published on ``<prefix>/context/events``
+in order, and watchers learn which predicates changed (once per batch). Facing is
+evaluated on the worker's tick, every ``facing_tick_s``, for the objects that
+moved.
 
-On start the agent rebuilds its state from the object agents themselves (the
-liveliness tokens, then one ``objects/*/state`` get, and the floors'
-``floor/*/state``) instead of waiting for the next move; a rebuild is silent:
+The agent's :meth:`~ContextAgent.run` first rebuilds the state from the live
+agents (:mod:`.rebuild`) instead of waiting for the next move, then serves the
+KQML facilitator when it was given an address, then waits. A rebuild is silent:
 derived events are only published for changes after it.
 
 Sequence numbers of context events start at the agent's start time in
@@ -21,110 +22,133 @@ from __future__ import annotations
 import logging
 import threading
 import time
-from collections.abc import Callable
 from typing import Any
 
-import msgspec
 import zenoh
 
-from roomsense.agents.service import ServiceAgent, decode_from_object
-from roomsense.agents.session import SampleWorker, declare_token, reply_json
-from roomsense.protocol import codec
+from roomsense.agents.runtime import Agent, Bus, GarbageCounter, Item, Request, SampleWorker, put_message
+from roomsense.agents.runtime.kqml import serve_kqml
+from roomsense.kqml.server import KqmlServerThread
 from roomsense.protocol.deployment import Deployment
-from roomsense.protocol.errors import DecodeError, KeyExprError
-from roomsense.protocol.messages import FloorEvent, ObjectEvent, Occupancy, Pose
 
-from .errors import QueryError
-from .garbage import GarbageCounter
-from .ingest import BatchIngest, Item
+from .intake import Intake, TokenChange
+from .kqml_provider import ZenohContextProvider
 from .queries import answer
+from .rebuild import TOKEN_KINDS, gather, restore
 from .state import ContextState
+from .watchers import Unwatch, Watcher, Watchers
 
 log = logging.getLogger(__name__)
 
-Watcher = Callable[[frozenset[str]], None]
-_TOKEN_PUT = "liveliness/put"
-_TOKEN_DELETE = "liveliness/delete"
+REBUILT = frozenset({"pose", "in-zone", "near", "facing", "alive", "location"})
+"""The predicates a rebuild may change."""
 
 
-class StateSnapshot(msgspec.Struct, forbid_unknown_fields=False):
-    """The part of an object agent's state reply used for a rebuild."""
+class ContextAgent(Agent):
+    """Keeps the room's context from the live streams; publishes derived events; serves ``context/**`` and KQML.
 
-    object: str
-    pose: Pose | None = None
-    messages: list[Pose | ObjectEvent] = []
-
-
-_snapshot = msgspec.json.Decoder(StateSnapshot)
-
-
-class FloorSnapshot(msgspec.Struct, forbid_unknown_fields=False):
-    """The part of a floor agent's ``floor/<id>/state`` reply used for a rebuild."""
-
-    floor: str
-    occupancy: Occupancy | None = None
-
-
-_floor_snapshot = msgspec.json.Decoder(FloorSnapshot)
-
-
-class ContextAgent(ServiceAgent):
-    """Keeps the room's context from the live streams; publishes derived events; serves ``context/**``."""
+    ``kqml_address`` (host, port) makes :meth:`run` serve the KQML facilitator there
+    after the rebuild; ``None`` serves none.
+    """
 
     kind = "context"
-    query_error = QueryError
-    log = log
+    ingest: SampleWorker
+    """The worker that takes the streams off Zenoh's thread (its counters are the agent's)."""
 
     def __init__(
         self,
         deployment: Deployment,
-        session: zenoh.Session,
         *,
         agent_id: str = "main",
         facing_tick_s: float = 0.05,
         rebuild_timeout_s: float = 2.0,
+        kqml_address: tuple[str, int] | None = None,
     ) -> None:
-        self.deployment = deployment
-        self.keys = deployment.keys
-        self.session = session
-        self.agent_id = agent_id
-        self._prefix_len = len(self.keys.prefix) + 1
-        self._stamps: dict[str, zenoh.Timestamp] = {}
+        super().__init__(deployment, agent_id)
+        self.facing_tick_s = facing_tick_s
+        self.rebuild_timeout_s = rebuild_timeout_s
+        self.kqml_address = kqml_address
         self.state = ContextState.for_deployment(deployment, clock=self._clock, seq_base=int(time.time() * 1000))
         self.lock = threading.RLock()
+        """Held while the state is read or changed."""
         self.garbage = GarbageCounter(log, "context")
         self.published = 0
-        self._watchers: list[Watcher] = []
-        self._watch_lock = threading.Lock()
-        self._rebuild_timeout_s = rebuild_timeout_s
+        self.provider: ZenohContextProvider | None = None
+        self.kqml_server: KqmlServerThread | None = None
+        self._intake = Intake(self.state, self.keys, self.garbage)
+        self._watchers = Watchers()
+        self._stamps: dict[str, zenoh.Timestamp] = {}
         self._ready = threading.Event()
         self._ready.set()
-        self._publisher = session.declare_publisher(
-            self.keys.context_events(), congestion_control=zenoh.CongestionControl.BLOCK
-        )
-        self.ingest = BatchIngest(self._handle, tick=self._tick, tick_s=facing_tick_s, name="context-ingest")
-        self._query_worker = SampleWorker(self._answer, maxsize=1000, name="context-queries")
+        self._session: zenoh.Session | None = None
+        self._publisher: zenoh.Publisher | None = None
+
+    # ---------------------------------------------------------------- hooks
+
+    def declare(self, bus: Bus) -> None:
         keys = self.keys
-        self._subscribers = [
-            session.declare_subscriber(key, self.ingest)
-            for key in (
-                keys.object_pose("*"),
-                keys.object_events("*"),
-                keys.floor_events("*"),
-                keys.floor_occupancy("*"),
-            )
-        ]
-        liveliness = session.liveliness()
-        self._token_subscribers = [
-            liveliness.declare_subscriber(keys.agent(kind, "*"), self._on_token) for kind in ("object", "terminal")
-        ]
-        self._queryable = session.declare_queryable(keys.context_queryable(), self._query_worker)
-        self._token = declare_token(session, keys.agent("context", agent_id))
+        self._session = bus.session
+        self._publisher = bus.publisher(keys.context_events(), congestion_control=zenoh.CongestionControl.BLOCK)
+        self.ingest = bus.worker(
+            batch_handler=self._handle,
+            tick=self._tick,
+            tick_s=self.facing_tick_s,
+            max_pending=500_000,
+            name="context-ingest",
+        )
+        for key in (keys.object_pose("*"), keys.object_events("*"), keys.floor_events("*"), keys.floor_occupancy("*")):
+            bus.subscribe(key, self.ingest.on_sample)
+        for kind in TOKEN_KINDS:
+            bus.watch_tokens(keys.agent(kind, "*"), self._on_token)
+        bus.serve(keys.context_queryable(), self._answer, name="context-queries")
+
+    def run(self, stop: threading.Event) -> None:
+        """Rebuild from the live agents, serve KQML if asked, then wait for the stop."""
+        started = time.monotonic()
+        restored = self.rebuild()
+        log.info(
+            "context agent %s up: %d objects restored in %.3f s", self.agent_id, restored, time.monotonic() - started
+        )
+        if self.kqml_address is not None and not stop.is_set():
+            self.serve_kqml(*self.kqml_address)
+        stop.wait()
+
+    def stop(self) -> None:
+        """Stop the KQML facilitator and its provider."""
+        server, self.kqml_server = self.kqml_server, None
+        if server is not None:
+            server.stop()
+        provider, self.provider = self.provider, None
+        if provider is not None:
+            provider.close()
+
+    def describe(self) -> str:
+        keys = self.keys
+        kqml = "no KQML" if self.kqml_address is None else "KQML on {}:{}".format(*self.kqml_address)
+        return (
+            f"context agent {self.agent_id} on {keys.prefix}: queries on {keys.context_queryable()},"
+            f" events on {keys.context_events()}, {kqml}"
+        )
+
+    # ---------------------------------------------------------------- KQML
+
+    def serve_kqml(self, host: str | None = None, port: int | None = None) -> KqmlServerThread:
+        """Serve the facilitator and bridge on the live state (default address: the deployment's ``[kqml]``).
+
+        It stops with the agent. ``port`` 0 takes a free port: read it from the returned server.
+        """
+        if self.kqml_server is not None:
+            return self.kqml_server
+        self.provider = ZenohContextProvider(self)
+        self.kqml_server = serve_kqml(self.provider, self.deployment, host=host, port=port)
+        log.info("KQML served on %s:%d", self.kqml_server.server.config.host, self.kqml_server.port)
+        return self.kqml_server
 
     # ---------------------------------------------------------------- time
 
     def _clock(self) -> tuple[float, str]:
-        timestamp = self.session.new_timestamp()
+        assert self._session is not None
+        timestamp = self._session.new_timestamp()
         hlc = str(timestamp)
         self._stamps[hlc] = timestamp
         return timestamp.get_time_as_ntp64().as_secs_f64(), hlc
@@ -132,124 +156,35 @@ class ContextAgent(ServiceAgent):
     # ---------------------------------------------------------------- rebuild
 
     def rebuild(self) -> int:
-        """Rebuild the state from the live object agents; returns how many objects got a pose back.
+        """Rebuild the state from the live agents; returns how many objects got a pose back.
 
-        Tokens and state replies are gathered first and applied in one step, so a
-        query sees the state either before or after the rebuild, never half of it;
-        queries that arrive before the first rebuild ends wait for it.
+        Queries that arrive while it runs wait for it (up to twice the rebuild timeout).
         """
         self._ready.clear()
         try:
-            tokens: list[tuple[str, str]] = []
-            for kind in ("object", "terminal"):
-                selector = self.keys.agent(kind, "*")
-                for reply in self.session.liveliness().get(selector, timeout=self._rebuild_timeout_s):
-                    if reply.ok is not None:
-                        tokens.append((kind, str(reply.ok.key_expr)))
-            snapshots: list[StateSnapshot] = []
-            replies = self.session.get(
-                self.keys.object_state("*"), timeout=self._rebuild_timeout_s, consolidation=zenoh.ConsolidationMode.NONE
-            )
-            for reply in replies:
-                if reply.ok is None:
-                    continue
-                try:
-                    snapshots.append(_snapshot.decode(reply.ok.payload.to_bytes()))
-                except (msgspec.DecodeError, msgspec.ValidationError) as exc:
-                    self.garbage.count(str(reply.ok.key_expr), "undecodable state reply", str(exc))
-            floors: list[Occupancy] = []
-            for reply in self.session.get(self.keys.floor("*", "state"), timeout=self._rebuild_timeout_s):
-                if reply.ok is None:
-                    continue
-                try:
-                    floor = _floor_snapshot.decode(reply.ok.payload.to_bytes())
-                except (msgspec.DecodeError, msgspec.ValidationError) as exc:
-                    self.garbage.count(str(reply.ok.key_expr), "undecodable floor state", str(exc))
-                    continue
-                if floor.occupancy is not None:
-                    floors.append(floor.occupancy)
+            room = gather(self.session, self.keys, self.rebuild_timeout_s, self.garbage)
             with self.lock:
-                for occupancy in floors:
-                    self.state.apply_occupancy(occupancy)
-                restored = self._restore(tokens, snapshots)
+                restored = restore(self.state, room, self.keys, self.garbage)
+                self._stamps.clear()
         finally:
             self._ready.set()
-        self._notify(frozenset({"pose", "in-zone", "near", "facing", "alive", "location"}))
-        log.info("context rebuilt from %d live agents: %d objects with a pose", len(tokens), restored)
+        self._watchers.notify(REBUILT)
+        log.info("context rebuilt from %d live agents: %d objects with a pose", len(room.tokens), restored)
         return restored
-
-    def _restore(self, tokens: list[tuple[str, str]], snapshots: list[StateSnapshot]) -> int:
-        state = self.state
-        for kind, key in tokens:
-            try:
-                state.set_token(self.keys.parse_agent_key(key)[1], True, kind=kind)
-            except KeyExprError as exc:
-                self.garbage.count(key, "bad token key", str(exc))
-        restored: set[str] = set()
-        for snapshot in snapshots:
-            after = -1
-            if snapshot.pose is not None:
-                state.update_pose(snapshot.pose)
-                after = snapshot.pose.seq
-            for message in snapshot.messages:
-                if not isinstance(message, Pose) and message.seq > after:
-                    state.apply_object_event(message)
-            if snapshot.object in state and state.tracked(snapshot.object).pose is not None:
-                restored.add(snapshot.object)
-        state.evaluate_facing()
-        state.changed.clear()
-        self._stamps.clear()
-        return len(restored)
 
     # ---------------------------------------------------------------- ingest
 
     def _on_token(self, sample: zenoh.Sample) -> None:
-        kind = _TOKEN_PUT if sample.kind == zenoh.SampleKind.PUT else _TOKEN_DELETE
-        self.ingest.push(Item(str(sample.key_expr), b"", kind, time.time()))
+        self.ingest.push(TokenChange(str(sample.key_expr), sample.kind == zenoh.SampleKind.PUT))
 
-    def _handle(self, items: list[Item]) -> None:
+    def _handle(self, items: list[Item | TokenChange]) -> None:
         events: list[Any] = []
         with self.lock:
-            for item in items:
-                try:
-                    self._apply(item, events)
-                except (DecodeError, KeyExprError) as exc:
-                    self.garbage.count(item.key, "undecodable payload", str(exc))
+            self._intake.apply(items, events)
             changed = self._take_changed()
         self._publish(events)
         if changed:
-            self._notify(changed)
-
-    def _apply(self, item: Item, events: list[Any]) -> None:
-        key = item.key
-        parts = key[self._prefix_len :].split("/")
-        if item.encoding in (_TOKEN_PUT, _TOKEN_DELETE):
-            kind, object_id = self.keys.parse_agent_key(key)
-            events.extend(self.state.set_token(object_id, item.encoding == _TOKEN_PUT, kind=kind))
-            return
-        if len(parts) != 3:
-            self.garbage.count(key, "unexpected key")
-            return
-        fmt = codec.format_of(item.encoding)
-        head, name, stream = parts
-        state = self.state
-        if head == "objects":
-            if stream == "pose":
-                pose = decode_from_object(item.payload, Pose, fmt, name, "pose")
-                events.extend(state.update_pose(pose, item.arrival))
-                return
-            if stream == "events":
-                event = decode_from_object(item.payload, ObjectEvent, fmt, name, "event")
-                events.extend(state.apply_object_event(event, item.arrival))
-                return
-        elif head == "floor":
-            if stream == "events":
-                state.apply_floor_event(codec.decode(item.payload, FloorEvent, fmt))
-                return
-            if stream == "occupancy":
-                state.apply_occupancy(codec.decode(item.payload, Occupancy, fmt))
-                return
-        self.garbage.count(key, "unexpected key")
+            self._watchers.notify(changed)
 
     def _tick(self) -> None:
         with self.lock:
@@ -257,7 +192,7 @@ class ContextAgent(ServiceAgent):
             changed = self._take_changed()
         self._publish(events)
         if changed:
-            self._notify(changed)
+            self._watchers.notify(changed)
 
     def _take_changed(self) -> frozenset[str]:
         changed = frozenset(self.state.changed)
@@ -265,46 +200,31 @@ class ContextAgent(ServiceAgent):
         return changed
 
     def _publish(self, events: list[Any]) -> None:
+        publisher = self._publisher
+        assert publisher is not None
         for event in events:
-            payload = codec.encode(event)
             timestamp = self._stamps.pop(event.hlc, None) or self.session.new_timestamp()
-            self._publisher.put(payload, encoding=codec.encoding_for(event), timestamp=timestamp)
+            put_message(publisher, "", event, timestamp=timestamp)
             self.published += 1
         if len(self._stamps) > 10_000:
             self._stamps.clear()
 
     # ---------------------------------------------------------------- watchers
 
-    def watch(self, callback: Watcher) -> Callable[[], None]:
+    def watch(self, callback: Watcher) -> Unwatch:
         """Call ``callback(changed predicates)`` after each batch that changed something."""
-        with self._watch_lock:
-            self._watchers.append(callback)
-
-        def unwatch() -> None:
-            with self._watch_lock:
-                if callback in self._watchers:
-                    self._watchers.remove(callback)
-
-        return unwatch
-
-    def _notify(self, changed: frozenset[str]) -> None:
-        with self._watch_lock:
-            watchers = list(self._watchers)
-        for callback in watchers:
-            try:
-                callback(changed)
-            except Exception:
-                log.exception("context watcher failed")
+        return self._watchers.add(callback)
 
     # ---------------------------------------------------------------- queries
 
+    def _answer(self, request: Request) -> Any:
+        return self.query(request.path[1:], request.params)
+
     def query(self, path: list[str], params: dict[str, str]) -> Any:
-        self._ready.wait(self._rebuild_timeout_s * 2)
+        """The answer to ``<prefix>/context/<path>`` (see :mod:`.queries`), once a running rebuild is done."""
+        self._ready.wait(self.rebuild_timeout_s * 2)
         with self.lock:
             return answer(self.state, path, params, stats=self.stats)
-
-    def _reply(self, query: zenoh.Query, key: str, path: list[str], params: dict[str, str]) -> None:
-        reply_json(query, key, self.query(path, params))
 
     def stats(self) -> dict[str, Any]:
         return {
@@ -314,10 +234,3 @@ class ContextAgent(ServiceAgent):
             "published": self.published,
             "garbage": dict(self.garbage.by_reason),
         }
-
-    # ---------------------------------------------------------------- lifetime
-
-    def close(self) -> None:
-        self._undeclare((*self._subscribers, *self._token_subscribers, self._queryable, self._token, self._publisher))
-        self.ingest.close()
-        self._query_worker.close()

@@ -2,12 +2,12 @@
 
 from __future__ import annotations
 
-from roomsense.agents.errors import AgentError
+from roomsense.agents.runtime.errors import AgentError, QueryRefused
 
 
 class ContextError(AgentError):
     """Base class of the context agent's errors."""
 
 
-class QueryError(ContextError):
+class QueryError(ContextError, QueryRefused):
     """A context query names an unknown key or carries a bad parameter; the message says which."""

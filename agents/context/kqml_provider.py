@@ -28,20 +28,22 @@ import math
 import threading
 import time
 from collections.abc import Callable, Collection
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import msgspec
 import numpy as np
 import zenoh
 
-from roomsense.agents.session import put_message, stamp
 from roomsense.kqml.errors import FactRejected, ProviderError, UnknownPredicate
 from roomsense.kqml.provider import Unwatch, WatchCallback
 from roomsense.protocol.errors import KeyExprError
 from roomsense.protocol.keys import check_chunk
 from roomsense.protocol.messages import ObjectLifted, Pose
 
-from .agent import ContextAgent
+from .watchers import Watchers
+
+if TYPE_CHECKING:
+    from .agent import ContextAgent
 
 PREDICATES = ("pose", "in-zone", "near", "facing", "on-tile", "location", "lost", "trajectory", "where-at")
 _AFFECTS = {
@@ -72,13 +74,14 @@ class ZenohContextProvider:
 
     def __init__(self, agent: ContextAgent, *, history_timeout_s: float = 3.0, coalesce_s: float = 0.02) -> None:
         self.agent = agent
+        self.bus = agent.bus
         self.session: zenoh.Session = agent.session
         self.keys = agent.keys
         self.history_timeout_s = history_timeout_s
         self.coalesce_s = coalesce_s
         self._seqs: dict[str, int] = {}
         self._seq_lock = threading.Lock()
-        self._watchers: list[WatchCallback] = []
+        self._watchers = Watchers()
         self._pending: set[str] = set()
         self._pending_lock = threading.Lock()
         self._timer: threading.Timer | None = None
@@ -106,15 +109,14 @@ class ZenohContextProvider:
         state = self.agent.state
         first = args[0] if isinstance(args[0], str) else None
         ids = [first] if first is not None and first in state else ([] if first is not None else state.object_ids())
+        facts: list[tuple[Any, ...]] = []
         if predicate == "pose":
-            facts = []
             for object_id in ids:
                 pose = state.tracked(object_id).pose
                 if pose is not None and state.tracked(object_id).kind == "object":
                     facts.append((object_id, pose.x, pose.y, pose.heading))
             return facts
         if predicate == "location":
-            facts = []
             for object_id in ids:
                 tracked = state.tracked(object_id)
                 if tracked.pose is not None and tracked.kind == "terminal":
@@ -188,7 +190,8 @@ class ZenohContextProvider:
         for reply in self.session.get(selector, timeout=self.history_timeout_s):
             if reply.ok is not None:
                 return msgspec.json.decode(reply.ok.payload.to_bytes())
-            errors.append(reply.err.payload.to_bytes().decode(errors="replace"))
+            if reply.err is not None:
+                errors.append(reply.err.payload.to_bytes().decode(errors="replace"))
         if errors:
             raise ProviderError(f"history store refused {selector}: {errors[0]}")
         raise ProviderError(f"no history store answered {selector} within {self.history_timeout_s} s")
@@ -210,7 +213,7 @@ class ZenohContextProvider:
         self._chunk(obj)
         heading_value = None if heading in (None, "nil", "NIL") else _number(heading, "heading") % 360.0
         sigma_xy = _number(sigma[0], "sigma_cm") if sigma else 0.0
-        now, hlc, _ = stamp(self.session)
+        now, hlc, _ = self.bus.stamp()
         return Pose(
             object=obj,
             seq=self._next_seq(obj),
@@ -230,7 +233,7 @@ class ZenohContextProvider:
         predicate = fact[0] if fact else None
         if predicate == "pose":
             pose = self._pose_of(fact, sender)
-            put_message(self.session, self.keys.object_pose(pose.object), pose)
+            self.bus.put(self.keys.object_pose(pose.object), pose)
         elif predicate == "lifted" and len(fact) == 2 and isinstance(fact[1], str):
             self._lift(self._chunk(fact[1]))
         elif predicate in PREDICATES:
@@ -249,23 +252,17 @@ class ZenohContextProvider:
         with self.agent.lock:
             if object_id in self.agent.state:
                 last = self.agent.state.tracked(object_id).pose
-        now, hlc, timestamp = stamp(self.session)
+        now, hlc, timestamp = self.bus.stamp()
         event = ObjectLifted(object=object_id, seq=self._next_seq(object_id), time=now, last=last, hlc=hlc)
-        put_message(self.session, self.keys.object_events(object_id), event, timestamp=timestamp)
+        self.bus.put(self.keys.object_events(object_id), event, timestamp=timestamp)
 
     # ---------------------------------------------------------------- watching
 
     def watch(self, callback: WatchCallback) -> Unwatch:
+        unwatch = self._watchers.add(callback)
         with self._pending_lock:
-            self._watchers.append(callback)
             if self._unwatch_agent is None:
                 self._unwatch_agent = self.agent.watch(self._changed)
-
-        def unwatch() -> None:
-            with self._pending_lock:
-                if callback in self._watchers:
-                    self._watchers.remove(callback)
-
         return unwatch
 
     def _changed(self, names: frozenset[str]) -> None:
@@ -285,9 +282,7 @@ class ZenohContextProvider:
         with self._pending_lock:
             changed, self._pending = frozenset(self._pending), set()
             self._timer = None
-            watchers = list(self._watchers)
-        for callback in watchers:
-            callback(changed)
+        self._watchers.notify(changed)
 
     def close(self) -> None:
         with self._pending_lock:

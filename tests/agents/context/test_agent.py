@@ -9,12 +9,12 @@ from typing import Any
 import zenoh
 
 from roomsense.agents.context.agent import ContextAgent
-from roomsense.agents.session import put_message
+from roomsense.agents.runtime import put_message, reply_json
 from roomsense.protocol import codec
 from roomsense.protocol.deployment import Deployment
-from roomsense.protocol.messages import ContextEvent, PlayerEntered
+from roomsense.protocol.messages import ContextEvent, Occupancy, PlayerEntered, TileOccupancy
 
-from ..support import replies
+from ...support import replies
 
 get_json = partial(replies.get_json, check_encoding=True)
 
@@ -24,7 +24,7 @@ def test_plain_client_queries_the_context(
 ) -> None:
     client = sessions()
     prefix = deployment.keys.prefix
-    with ContextAgent(deployment, sessions()) as agent:
+    with ContextAgent(deployment).start(sessions()) as agent:
         a, b, c = scripted("a"), scripted("b"), scripted("c")
         a.place(100.0, 100.0, heading=0.0)
         b.place(150.0, 100.0, heading=180.0)
@@ -70,7 +70,7 @@ def test_derived_events_are_published_in_order(
         deployment.keys.context_events(), lambda s: received.append(codec.decode(s.payload.to_bytes(), ContextEvent))
     )
     try:
-        with ContextAgent(deployment, sessions()) as agent:
+        with ContextAgent(deployment).start(sessions()) as agent:
             a, b = scripted("a"), scripted("b")
             a.place(300.0, 100.0)
             b.place(300.0, 300.0)
@@ -102,7 +102,7 @@ def test_garbage_is_counted_and_the_agent_goes_on(
 ) -> None:
     keys = deployment.keys
     bad = sessions()
-    with ContextAgent(deployment, sessions()) as agent:
+    with ContextAgent(deployment).start(sessions()) as agent:
         bad.put(keys.object_pose("x"), b"not json at all")
         bad.put(keys.object_pose("x"), b'{"type": "pose", "object": "x", "seq": "one"}')
         bad.put(keys.object_events("x"), b'{"type": "no-such-event", "object": "x", "seq": 1, "time": 0}')
@@ -122,7 +122,7 @@ def test_garbage_is_counted_and_the_agent_goes_on(
 
 def test_floor_events_fill_tiles(deployment: Deployment, sessions: Callable[[], zenoh.Session], wait: Any) -> None:
     floor = sessions()
-    with ContextAgent(deployment, sessions()) as agent:
+    with ContextAgent(deployment).start(sessions()) as agent:
         entered = PlayerEntered(object="ada", seq=1, time=1.0, floor="f1", tile=7, tag="04AB")
         put_message(floor, deployment.keys.floor_events("f1"), entered)
         wait(lambda: agent.query(["tiles"], {}), what="a tile")
@@ -135,7 +135,7 @@ def test_rebuild_restores_state_without_any_move(
     a, b = scripted("a"), scripted("b")
     a.place(100.0, 100.0, heading=0.0)
     b.place(150.0, 100.0, heading=180.0)
-    with ContextAgent(deployment, sessions()) as agent:
+    with ContextAgent(deployment).start(sessions()) as agent:
         assert agent.rebuild() == 2
         with agent.lock:
             assert agent.state.in_zone("stage") == ["a", "b"]
@@ -145,15 +145,12 @@ def test_rebuild_restores_state_without_any_move(
 
 
 def test_rebuild_takes_the_floors_occupancy(deployment: Deployment, sessions: Callable[[], zenoh.Session]) -> None:
-    from roomsense.agents.session import reply_json
-    from roomsense.protocol.messages import Occupancy, TileOccupancy
-
     floor = sessions()
     snapshot = Occupancy(floor="f1", seq=4, time=1.0, tiles=(TileOccupancy(2, "bo", "T9"),))
     key = deployment.keys.floor("f1", "state")
     queryable = floor.declare_queryable(key, lambda q: reply_json(q, key, {"floor": "f1", "occupancy": snapshot}))
     try:
-        with ContextAgent(deployment, sessions()) as agent:
+        with ContextAgent(deployment).start(sessions()) as agent:
             agent.rebuild()
             assert agent.query(["tiles"], {}) == [{"floor": "f1", "tile": 2, "player": "bo", "tag": "T9"}]
     finally:

@@ -6,8 +6,8 @@ from pathlib import Path
 
 import pytest
 
-from ..support.rooms import write_deployment, zoned_room
-from ..support.scripted import deployment, scripted, sessions, wait
+from ...support.rooms import write_deployment, zoned_room
+from ...support.scripted import deployment, scripted, sessions, wait
 
 __all__ = ["deployment", "deployment_dir", "scripted", "sessions", "wait"]
 

@@ -14,8 +14,8 @@ import zenoh
 
 from roomsense.protocol.deployment import Deployment
 
-from ..support.processes import kill_if_running, start_logged, start_object_agent, terminate_all
-from ..support.rooms import CARPET, cart
+from ...support.processes import kill_if_running, start_logged, start_object_agent, terminate_all
+from ...support.rooms import CARPET, cart
 
 
 def start_context_agent(deployment_dir: Path, log: Path) -> subprocess.Popen[bytes]:

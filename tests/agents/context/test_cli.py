@@ -8,16 +8,18 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
+import msgspec
 import pytest
 
 from roomsense.agents.cli import build_parser
-from roomsense.agents.cli.agent_context import parse_host_port
-from roomsense.agents.errors import UsageError
+from roomsense.agents.cli.agent_context import kqml_address
+from roomsense.agents.runtime.errors import UsageError
 from roomsense.kqml.client import KqmlClient
 from roomsense.kqml.errors import TransportError
+from roomsense.protocol.deployment import Deployment
 
-from ..conftest import free_port
-from ..support.processes import kill_if_running, start_logged
+from ...support.network import free_port
+from ...support.processes import kill_if_running, start_logged
 
 
 async def ask_when_up(port: int, pattern: str, timeout: float = 30.0) -> Any:
@@ -44,16 +46,28 @@ def test_context_agent_process_serves_kqml(tmp_path: Path, deployment_dir: Path,
         assert zones == [("in-zone", "a", "stage")]
         process.send_signal(signal.SIGTERM)
         assert process.wait(timeout=15.0) == 0, log.read_text()
+        said = log.read_text()
+        assert "roomsense context agent main on lab/ctx: queries on lab/ctx/context/**" in said
+        assert f"KQML on 127.0.0.1:{port}" in said
     finally:
         kill_if_running(process)
 
 
-def test_command_line_checks() -> None:
-    assert parse_host_port("127.0.0.1:6200") == ("127.0.0.1", 6200)
-    assert parse_host_port("[::1]:7000") == ("[::1]", 7000)
-    with pytest.raises(UsageError, match="HOST:PORT"):
-        parse_host_port("6200")
-    args = build_parser().parse_args(["agent", "history", "--db", "sqlite:///x.sqlite3", "--no-backfill"])
+def test_command_line_checks(deployment: Deployment) -> None:
+    parser = build_parser()
+
+    def address(*flags: str, of: Deployment = deployment) -> tuple[str, int] | None:
+        return kqml_address(parser.parse_args(["agent", "context", *flags]), of)
+
+    assert address("--kqml", "127.0.0.1:6200") == ("127.0.0.1", 6200)
+    assert address("--kqml", "[::1]:7000") == ("::1", 7000)
+    with pytest.raises(UsageError, match="--kqml '6200' must be HOST:PORT"):
+        address("--kqml", "6200")
+    assert address() is None  # the test room's [kqml] is disabled
+    served = msgspec.structs.replace(deployment, kqml=msgspec.structs.replace(deployment.kqml, enabled=True))
+    assert address(of=served) == (served.kqml.host, served.kqml.port)
+    assert address("--no-kqml", of=served) is None
+    args = parser.parse_args(["agent", "history", "--db", "sqlite:///x.sqlite3", "--no-backfill"])
     assert args.db == "sqlite:///x.sqlite3" and args.no_backfill
     with pytest.raises(SystemExit):
         build_parser().parse_args(["agent", "context", "--kqml", "h:1", "--no-kqml"])

@@ -1,0 +1,111 @@
+"""Rebuilding the state from the live agents, instead of waiting for the next move.
+
+The liveliness tokens say who is there; one ``objects/*/state`` get returns each
+object agent's latest pose and recent events, one ``floor/*/state`` get each
+floor's occupancy. Everything is gathered first (:func:`gather`) and applied in
+one step (:func:`restore`), so the agent can apply it under its lock and a query
+sees the state either before or after the rebuild, never half of it.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import msgspec
+import zenoh
+
+from roomsense.agents.runtime import GarbageCounter
+from roomsense.protocol.errors import KeyExprError
+from roomsense.protocol.keys import Keys
+from roomsense.protocol.messages import ObjectEvent, Occupancy, Pose
+
+from .state import ContextState
+
+TOKEN_KINDS = ("object", "terminal")
+"""The agents whose liveliness tokens the context follows: the things that stand in the room."""
+
+
+class StateSnapshot(msgspec.Struct, forbid_unknown_fields=False):
+    """The part of an object agent's state reply used for a rebuild."""
+
+    object: str
+    pose: Pose | None = None
+    messages: list[Pose | ObjectEvent] = []
+
+
+class FloorSnapshot(msgspec.Struct, forbid_unknown_fields=False):
+    """The part of a floor agent's ``floor/<id>/state`` reply used for a rebuild."""
+
+    floor: str
+    occupancy: Occupancy | None = None
+
+
+_snapshot = msgspec.json.Decoder(StateSnapshot)
+_floor_snapshot = msgspec.json.Decoder(FloorSnapshot)
+
+
+@dataclass
+class LiveRoom:
+    """What the live agents answered."""
+
+    tokens: list[tuple[str, str]] = field(default_factory=list)
+    """(agent kind, token key) of every live object and terminal."""
+    objects: list[StateSnapshot] = field(default_factory=list)
+    floors: list[Occupancy] = field(default_factory=list)
+
+
+def gather(session: zenoh.Session, keys: Keys, timeout_s: float, garbage: GarbageCounter) -> LiveRoom:
+    """Ask the live agents for their tokens and states; an undecodable reply is counted and skipped."""
+    room = LiveRoom()
+    for kind in TOKEN_KINDS:
+        for reply in session.liveliness().get(keys.agent(kind, "*"), timeout=timeout_s):
+            if reply.ok is not None:
+                room.tokens.append((kind, str(reply.ok.key_expr)))
+    replies = session.get(keys.object_state("*"), timeout=timeout_s, consolidation=zenoh.ConsolidationMode.NONE)
+    for reply in replies:
+        if reply.ok is None:
+            continue
+        try:
+            room.objects.append(_snapshot.decode(reply.ok.payload.to_bytes()))
+        except (msgspec.DecodeError, msgspec.ValidationError) as exc:
+            garbage.count(str(reply.ok.key_expr), "undecodable state reply", str(exc))
+    for reply in session.get(keys.floor("*", "state"), timeout=timeout_s):
+        if reply.ok is None:
+            continue
+        try:
+            floor = _floor_snapshot.decode(reply.ok.payload.to_bytes())
+        except (msgspec.DecodeError, msgspec.ValidationError) as exc:
+            garbage.count(str(reply.ok.key_expr), "undecodable floor state", str(exc))
+            continue
+        if floor.occupancy is not None:
+            room.floors.append(floor.occupancy)
+    return room
+
+
+def restore(state: ContextState, room: LiveRoom, keys: Keys, garbage: GarbageCounter) -> int:
+    """Apply what the live agents answered, silently; returns how many objects got a pose back.
+
+    The derived events this makes are dropped and :attr:`ContextState.changed` is cleared:
+    events are published only for changes after the rebuild.
+    """
+    for occupancy in room.floors:
+        state.apply_occupancy(occupancy)
+    for kind, key in room.tokens:
+        try:
+            state.set_token(keys.parse_agent_key(key)[1], True, kind=kind)
+        except KeyExprError as exc:
+            garbage.count(key, "bad token key", str(exc))
+    restored: set[str] = set()
+    for snapshot in room.objects:
+        after = -1
+        if snapshot.pose is not None:
+            state.update_pose(snapshot.pose)
+            after = snapshot.pose.seq
+        for message in snapshot.messages:
+            if not isinstance(message, Pose) and message.seq > after:
+                state.apply_object_event(message)
+        if snapshot.object in state and state.tracked(snapshot.object).pose is not None:
+            restored.add(snapshot.object)
+    state.evaluate_facing()
+    state.changed.clear()
+    return len(restored)
