@@ -318,6 +318,10 @@ def run_agents(
     def loop(agent: Agent) -> None:
         try:
             agent.run(stop)
+        except (AgentError, ProtocolError) as exc:  # a user's error: the caller says it, without a traceback
+            failures.append(exc)
+            log.debug("%s agent %s stopped: %s", agent.kind, agent.agent_id, exc, exc_info=True)
+            stop.set()
         except BaseException as exc:
             failures.append(exc)
             log.exception("%s agent %s stopped on an error", agent.kind, agent.agent_id)

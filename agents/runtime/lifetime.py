@@ -28,8 +28,8 @@ def stop_on_signals(stop: threading.Event) -> Iterator[threading.Event]:
     try:
         yield stop
     finally:
-        for signum, handler in previous.items():
-            signal.signal(signum, handler)
+        for number, handler in previous.items():
+            signal.signal(number, handler)
 
 
 def run_until_signal(stop: threading.Event, *, poll_s: float = 0.2) -> None:

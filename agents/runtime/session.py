@@ -7,6 +7,7 @@ its encoding (``application/json;roomsense/<schema>``); query replies are JSON.
 
 from __future__ import annotations
 
+from collections.abc import Iterable
 from pathlib import Path
 from typing import Any
 
@@ -92,7 +93,8 @@ def query_params(query: zenoh.Query | zenoh.Selector | str) -> dict[str, str]:
     """
     parameters = zenoh.Parameters(query.partition("?")[2]) if isinstance(query, str) else query.parameters
     params: dict[str, str] = {}
-    for name, value in parameters:
+    pairs: Iterable[tuple[str, str]] = parameters  # type: ignore[assignment]  # the stub types __iter__ wrongly
+    for name, value in pairs:
         if "&" in value:
             first, *rest = value.split("&")
             params[name] = first

@@ -177,9 +177,10 @@ class TcpTransport(Transport):
             self._client = client
             self.connections += 1
             return b""
-        client = self._client
-        if client is None:
+        connected = self._client
+        if connected is None:
             return b""
+        client = connected
         if client in writable and self._out:
             try:
                 sent = client.send(self._out)
