@@ -3,10 +3,14 @@
 Runs the floor agent's own cycle (poll every tile, track, publish) against
 simulated masters that answer with the model's timing on ptys. The simulated
 masters run in a separate process (started with ``spawn``) so their timing
-does not share the agent's interpreter. Prints, per layout, the median and
+does not share the agent's interpreter; the agent opens them as hardware
+(``master:///path/of/the/pty``). Prints, per layout, the median and
 90th-percentile cycle next to the model's prediction and their ratio.
 
-    .venv/bin/python bench/floor.py [--cycles 40]
+    .venv/bin/python bench/floor.py [--cycles 40] [--quick]
+
+``--quick`` runs every layout for 3 cycles, to show the benchmark still works (its
+figures are then not judged).
 """
 
 from __future__ import annotations
@@ -19,6 +23,7 @@ import threading
 from pathlib import Path
 
 LAYOUTS = (("12 tiles, 1 master", 12, 1), ("48 tiles, 1 master", 48, 1), ("48 tiles, 4 masters", 48, 4))
+QUICK_CYCLES = 3
 
 
 def floor_toml(tiles: int, masters: int) -> str:
@@ -39,32 +44,21 @@ def floor_toml(tiles: int, masters: int) -> str:
         "sim = { seed = 1, error_rate = 0.1108 }",
     ]
     for index, run in enumerate(split_tiles(tiles, masters)):
-        lines += ["[[floors.masters]]", f'id = "m{index + 1}"', 'spec = "sim-master://"', f"tiles = {list(run)}"]
+        lines += ["[[floors.masters]]", f'id = "m{index + 1}"', 'spec = "sim://"', f"tiles = {list(run)}"]
     return "\n".join(lines) + "\n"
 
 
 def serve_sims(toml: str, link_dir: str, ready: multiprocessing.Queue, stop: multiprocessing.Event) -> None:  # type: ignore[type-arg]
     """The child process: the floor's simulated masters on ptys, until ``stop``."""
-    from roomsense.agents.floor.sim import FloorWorld, SimMaster
+    from roomsense.agents.floor.sim import FloorWorld, simulated_master
     from roomsense.protocol.deployment import parse_deployment
 
     floor = parse_deployment(toml).floors[0]
     world = FloorWorld(floor.tiles, floor.columns)
     for k, tag in enumerate(("0A00B1C2D3", "0A00B1C2D4", "0A00B1C2D5", "0A00B1C2D6")):
         world.place(tag, 1 + k * (floor.tiles // 4))
-    sims = [
-        SimMaster(
-            world,
-            m.tiles,
-            model=floor.model(m.baud),
-            error_rate=floor.sim.error_rate,
-            pc_overhead_ms=floor.sim.pc_overhead_ms,
-            seed=index,
-            link=Path(link_dir) / m.id,
-        )
-        for index, m in enumerate(floor.masters)
-    ]
-    ready.put({m.id: sim.path for m, sim in zip(floor.masters, sims, strict=True)})
+    sims = [simulated_master(floor, m, world, link=Path(link_dir) / m.id) for m in floor.masters]
+    ready.put({m.id: f"master://{sim.path}" for m, sim in zip(floor.masters, sims, strict=True)})
     stop.wait()
     for sim in sims:
         sim.close()
@@ -72,8 +66,7 @@ def serve_sims(toml: str, link_dir: str, ready: multiprocessing.Queue, stop: mul
 
 def measure(tiles: int, masters: int, cycles: int, link_dir: Path) -> dict[str, float]:
     from roomsense.agents.floor.agent import FloorAgent
-    from roomsense.agents.floor.registry import StudentRegistry
-    from roomsense.agents.session import open_session
+    from roomsense.agents.runtime import open_session
     from roomsense.protocol.deployment import parse_deployment
 
     toml = floor_toml(tiles, masters)
@@ -86,19 +79,16 @@ def measure(tiles: int, masters: int, cycles: int, link_dir: Path) -> dict[str, 
     child.start()
     try:
         specs = ready.get(timeout=30)
-        with open_session(deployment) as session, StudentRegistry(link_dir / "students.sqlite3") as registry:
-            # Cycles are driven here one after another (not paced by the agent's thread) to time each one.
-            agent = FloorAgent(deployment, floor, session, registry, specs=specs)
-            try:
-                agent.cycle()  # warm-up: opens the ports, takes the first slave readings
-                durations = []
-                for _ in range(cycles):
-                    agent.cycle()
-                    durations.append(agent.stats.last_cycle_ms)
-                errors = agent.stats.error_readings / agent.stats.readings
-                timeouts = sum(stats.timeouts for stats in agent.master_stats().values())
-            finally:
-                agent.close()
+        agent = FloorAgent(deployment, floor, specs=specs, students_db=link_dir / "students.sqlite3")
+        with open_session(deployment) as session, agent.start(session):
+            # Cycles are driven here one after another (not paced by the agent's loop) to time each one.
+            agent.cycle()  # warm-up: opens the ports, takes the first slave readings
+            durations = []
+            for _ in range(cycles):
+                agent.cycle()
+                durations.append(agent.stats.last_cycle_ms)
+            errors = agent.stats.error_readings / agent.stats.readings
+            timeouts = sum(stats.timeouts for stats in agent.master_stats().values())
     finally:
         stop.set()
         child.join(10)
@@ -113,7 +103,10 @@ def measure(tiles: int, masters: int, cycles: int, link_dir: Path) -> dict[str, 
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--cycles", type=int, default=40)
+    parser.add_argument("--quick", action="store_true", help=f"{QUICK_CYCLES} cycles per layout; figures not judged")
     args = parser.parse_args(argv)
+    if args.quick:
+        args.cycles = QUICK_CYCLES
     import tempfile
 
     results = {}
@@ -133,7 +126,7 @@ def main(argv: list[str] | None = None) -> int:
     print(f"48 tiles: 4 parallel masters are {one['median'] / four['median']:.2f}x faster than one")
     within = four["median"] < 100.0
     print(f"48 tiles on 4 masters within T_reader = 100 ms: {'yes' if within else 'NO'} ({four['median']:.2f} ms)")
-    return 0 if within else 1
+    return 0 if within or args.quick else 1
 
 
 if __name__ == "__main__":

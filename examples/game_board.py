@@ -27,9 +27,9 @@ from typing import Any
 import zenoh
 
 from roomsense.agents.floor.agent import find_floor
-from roomsense.agents.floor.registry import StudentRegistry, db_path
-from roomsense.agents.runtime.deployment import load_deployment
-from roomsense.agents.session import open_session, run_until_signal
+from roomsense.agents.floor.registry import StudentRegistry, registry_path
+from roomsense.agents.runtime import load_deployment, open_session, run_until_signal
+from roomsense.protocol.deployment import Deployment
 from roomsense.protocol.floor.config import FloorConfig
 
 log = logging.getLogger("game_board")
@@ -158,9 +158,10 @@ def make_handler(board: Board, stop: threading.Event) -> type[BaseHTTPRequestHan
     return Handler
 
 
-def player_names(deployment_floor: FloorConfig, db: str | None) -> dict[str, str]:
-    names = {student.id: student.name for student in deployment_floor.students}
-    path = Path(db) if db else db_path(deployment_floor.students_db)
+def player_names(deployment: Deployment, floor: FloorConfig, db: str | None) -> dict[str, str]:
+    """Player id → name: the floor's students, updated from the registry (``db``, or the floor's) if it exists."""
+    names = {student.id: student.name for student in floor.students}
+    path = Path(db) if db else registry_path(deployment, floor)
     if path.exists():
         with StudentRegistry(path) as registry:
             names.update({student.id: student.name for student in registry.list()})
@@ -180,7 +181,7 @@ def main(argv: list[str] | None = None) -> int:
 
     deployment = load_deployment(args.deployment)
     floor = find_floor(deployment, args.floor)
-    board = Board(floor, player_names(floor, args.students_db))
+    board = Board(floor, player_names(deployment, floor, args.students_db))
     stop = threading.Event()
     overrides = {"connect": args.connect} if args.connect else {}
     with open_session(deployment, **overrides) as session:

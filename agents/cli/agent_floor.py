@@ -3,15 +3,19 @@
 from __future__ import annotations
 
 import argparse
-import threading
 
-from roomsense.agents.errors import UsageError
 from roomsense.agents.floor.agent import FloorAgent, find_floor
-from roomsense.agents.floor.registry import StudentRegistry, db_path
-from roomsense.agents.runtime.deployment import load_deployment
-from roomsense.agents.session import AgentRuntime, overrides_from_args
+from roomsense.agents.runtime import UsageError, load_deployment, run_agents
 
-from .command import Command, add_deployment_flag, add_spec_overrides, add_zenoh_flags, parse_spec_overrides
+from .command import (
+    Command,
+    add_deployment_flag,
+    add_duration_flag,
+    add_spec_overrides,
+    add_zenoh_flags,
+    parse_spec_overrides,
+    zenoh_overrides,
+)
 
 
 def _configure(parser: argparse.ArgumentParser) -> None:
@@ -21,10 +25,13 @@ def _configure(parser: argparse.ArgumentParser) -> None:
         parser,
         "--master",
         metavar="ID=SPEC",
-        help="use SPEC (serial device, pyserial URL or sim-master://) for master ID instead of the deployment's",
+        help="use SPEC (master:///dev/ttyUSB0, master:socket://HOST:PORT?baud=38400, sim://) "
+        "for master ID instead of the deployment's",
     )
-    parser.add_argument("--students-db", help="student registry file (default: the floor's students_db)")
-    parser.add_argument("--duration", type=float, metavar="S", help="stop after S seconds")
+    parser.add_argument(
+        "--students-db", help="student registry file (default: the floor's students_db, in the deployment's folder)"
+    )
+    add_duration_flag(parser)
     add_zenoh_flags(parser)
 
 
@@ -35,22 +42,8 @@ def _run(args: argparse.Namespace) -> int:
     unknown = set(specs) - {m.id for m in floor.masters}
     if unknown:
         raise UsageError(f"--master names no master of floor {floor.id!r}: {', '.join(sorted(unknown))}")
-    path = args.students_db or db_path(floor.students_db)
-    with (
-        StudentRegistry(path) as registry,
-        AgentRuntime(deployment, "floor", floor.id, **overrides_from_args(args)) as runtime,
-        FloorAgent(deployment, floor, runtime.session, registry, specs=specs),
-    ):
-        tiles = ", ".join(f"{m.id}: {len(m.tiles)} tiles" for m in floor.masters)
-        print(f"roomsense floor agent {floor.id} on {runtime.keys.floor(floor.id)} ({tiles}; Ctrl-C stops)", flush=True)
-        timer = threading.Timer(args.duration or 0.0, runtime.stop.set)
-        timer.daemon = True
-        if args.duration is not None:
-            timer.start()
-        try:
-            runtime.wait()
-        finally:
-            timer.cancel()
+    agent = FloorAgent(deployment, floor, specs=specs, students_db=args.students_db)
+    run_agents(agent, overrides=zenoh_overrides(args), duration_s=args.duration)
     return 0
 
 

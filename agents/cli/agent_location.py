@@ -3,20 +3,18 @@
 from __future__ import annotations
 
 import argparse
-import contextlib
-import threading
 
 import msgspec
 
-from roomsense.agents.errors import UsageError
-from roomsense.agents.location.repository import find_terminal, load_estimator
+from roomsense.agents.location.repository import find_terminal
 from roomsense.agents.location.server import LocationServer
-from roomsense.agents.location.terminal import TerminalAgent
-from roomsense.agents.runtime.deployment import load_deployment
-from roomsense.agents.session import AgentRuntime, declare_token, open_session, overrides_from_args, run_until_signal
+from roomsense.agents.location.terminal import SIMULATED, TerminalAgent
+from roomsense.agents.runtime import UsageError, load_deployment, run_agents
+from roomsense.protocol.deployment import Deployment
 from roomsense.protocol.location.algorithms import ALGORITHMS
+from roomsense.protocol.location.config import TerminalConfig
 
-from .command import Command, add_deployment_flag, add_zenoh_flags
+from .command import Command, add_deployment_flag, add_duration_flag, add_zenoh_flags, zenoh_overrides
 
 
 def _configure(parser: argparse.ArgumentParser) -> None:
@@ -29,30 +27,21 @@ def _configure(parser: argparse.ArgumentParser) -> None:
         "--terminal", "-t", metavar="ID", help="run this terminal (or 'all' of them) instead of the location server"
     )
     parser.add_argument(
-        "--simulate", action="store_true", help="terminal: simulate its reader walking the grid, whatever its spec"
+        "--simulate", action="store_true", help=f"terminal: read with {SIMULATED} (walking the grid), whatever its spec"
     )
     parser.add_argument(
         "--positioning", choices=("server", "user"), help="terminal: server-based or user-based (default: its mode)"
     )
-    parser.add_argument("--duration", type=float, metavar="S", help="terminal: stop after S seconds")
+    add_duration_flag(parser)
     parser.add_argument("--seed", type=int, help="terminal: override its simulation seed")
     add_zenoh_flags(parser)
 
 
 def _run_server(args: argparse.Namespace) -> int:
     deployment = load_deployment(args.deployment)
-    estimator = load_estimator(deployment)
-    with (
-        AgentRuntime(deployment, "location", args.id, **overrides_from_args(args)) as runtime,
-        LocationServer(deployment, runtime.session, algorithm=args.algorithm, estimator=estimator) as server,
-    ):
-        print(
-            f"roomsense location server {args.id}: {len(estimator.repository)} tags, queryable {server.query_key}, "
-            f"tag lists on {runtime.keys.location('*', 'taglist')} (Ctrl-C stops)",
-            flush=True,
-        )
-        runtime.wait()
-        counters = server.counters
+    server = LocationServer(deployment, agent_id=args.id, algorithm=args.algorithm)
+    run_agents(server, overrides=zenoh_overrides(args), duration_s=args.duration)
+    counters = server.counters
     print(
         f"location server {args.id}: {counters.estimates} estimates, {counters.rejected} rejected "
         f"({counters.taglists} tag lists, {counters.queries} queries)",
@@ -61,8 +50,8 @@ def _run_server(args: argparse.Namespace) -> int:
     return 0
 
 
-def _run_terminal(args: argparse.Namespace) -> int:
-    deployment = load_deployment(args.deployment)
+def _terminals(deployment: Deployment, args: argparse.Namespace) -> list[TerminalConfig]:
+    """The terminals asked for, with the command line's algorithm and seed."""
     if args.terminal == "all":
         terminals = list(deployment.terminals)
         if not terminals:
@@ -71,43 +60,26 @@ def _run_terminal(args: argparse.Namespace) -> int:
         terminals = [find_terminal(deployment, args.terminal)]
     if args.algorithm:
         terminals = [msgspec.structs.replace(t, algorithm=args.algorithm) for t in terminals]
-    stop = threading.Event()
-    with contextlib.ExitStack() as stack:
-        session = stack.enter_context(open_session(deployment, **overrides_from_args(args)))
-        agents = []
-        for terminal in terminals:
-            token = declare_token(session, deployment.keys.agent("terminal", terminal.id))
-            stack.callback(token.undeclare)
-            agent = TerminalAgent(
-                deployment, terminal, session, mode=args.positioning, seed=args.seed, simulate=args.simulate
-            )
-            agents.append(stack.enter_context(agent))
-            print(
-                f"roomsense terminal {terminal.id} ({agent.mode}-based, {terminal.algorithm}) at "
-                f"{terminal.sim.scan_hz:g} Hz on {deployment.keys.location(terminal.id, '*')} (Ctrl-C stops)",
-                flush=True,
-            )
-        workers = [
-            threading.Thread(target=agent.run, args=(stop,), kwargs={"duration_s": args.duration}, daemon=True)
-            for agent in agents
-        ]
-        for worker in workers:
-            worker.start()
-        if args.duration is None:
-            run_until_signal(stop)
-        else:
-            for worker in workers:
-                worker.join()
-        stop.set()
-        for worker in workers:
-            worker.join(5.0)
+    if args.seed is not None:
+        terminals = [msgspec.structs.replace(t, sim=msgspec.structs.replace(t.sim, seed=args.seed)) for t in terminals]
+    return terminals
+
+
+def _run_terminals(args: argparse.Namespace) -> int:
+    deployment = load_deployment(args.deployment)
+    spec = SIMULATED if args.simulate else None
+    agents = [
+        TerminalAgent(deployment, terminal, mode=args.positioning, spec=spec)
+        for terminal in _terminals(deployment, args)
+    ]
+    run_agents(agents, overrides=zenoh_overrides(args), duration_s=args.duration)
     for agent in agents:
         print(f"terminal {agent.terminal.id}: {agent.seq} scans, {agent.estimates} estimates", flush=True)
     return 0
 
 
 def _run(args: argparse.Namespace) -> int:
-    return _run_terminal(args) if args.terminal else _run_server(args)
+    return _run_terminals(args) if args.terminal else _run_server(args)
 
 
 COMMANDS = [

@@ -10,19 +10,17 @@ from typing import Any
 
 import zenoh
 
-from roomsense.agents.errors import UsageError
 from roomsense.agents.floor.agent import find_floor
-from roomsense.agents.floor.registry import StudentRegistry, db_path, student_id_for
-from roomsense.agents.floor.sim import FloorWorld, SimMaster
-from roomsense.agents.runtime.deployment import load_deployment
-from roomsense.agents.session import open_session, overrides_from_args, run_until_signal
+from roomsense.agents.floor.registry import StudentRegistry, registry_path, student_id_for
+from roomsense.agents.floor.sim import SimMaster, simulated_master, walking_world
+from roomsense.agents.runtime import UsageError, load_deployment, open_session, run_until_signal
 from roomsense.protocol import codec
 from roomsense.protocol.floor.latency import T_PC_SERIAL_COMM_MS, T_READER_MS, LatencyModel, split_tiles
 from roomsense.protocol.floor.visits import TileVisits, tile_visits
 from roomsense.protocol.keys import Keys
 from roomsense.protocol.messages import FloorEvent, PlayerEntered, PlayerLeft
 
-from .command import Command, add_zenoh_flags
+from .command import Command, add_zenoh_flags, zenoh_overrides
 
 DEFAULT_DEPLOYMENT = "deployments/e-playground"
 
@@ -85,7 +83,7 @@ def _run_plan(args: argparse.Namespace) -> int:
 
 
 def _add_db_flags(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("--db", help="registry file (default: the floor's students_db in the deployment)")
+    parser.add_argument("--db", help="registry file (default: the floor's students_db, in the deployment's folder)")
     parser.add_argument("--deployment", "-d", default=DEFAULT_DEPLOYMENT, help=f"default: {DEFAULT_DEPLOYMENT}")
     parser.add_argument("--floor", "-f", help="floor id (default: the deployment's first floor)")
 
@@ -93,8 +91,8 @@ def _add_db_flags(parser: argparse.ArgumentParser) -> None:
 def _registry(args: argparse.Namespace) -> StudentRegistry:
     if args.db:
         return StudentRegistry(Path(args.db))
-    floor = find_floor(load_deployment(args.deployment), args.floor)
-    return StudentRegistry(db_path(floor.students_db))
+    deployment = load_deployment(args.deployment)
+    return StudentRegistry(registry_path(deployment, find_floor(deployment, args.floor)))
 
 
 def _configure_add(parser: argparse.ArgumentParser) -> None:
@@ -158,7 +156,7 @@ def student_report(session: zenoh.Session, keys: Keys, student: str, time_range:
     errors: list[str] = []
     for reply in session.get(selector, timeout=timeout):
         if reply.ok is None:
-            errors.append(reply.err.payload.to_string())
+            errors.append(reply.err.payload.to_string() if reply.err is not None else "error reply")
             continue
         events.extend(codec.decode(reply.ok.payload.to_bytes(), list[FloorEvent]))
     if errors and not events:
@@ -168,7 +166,7 @@ def student_report(session: zenoh.Session, keys: Keys, student: str, time_range:
 
 def _run_report(args: argparse.Namespace) -> int:
     deployment = load_deployment(args.deployment)
-    with open_session(deployment, **overrides_from_args(args)) as session:
+    with open_session(deployment, **zenoh_overrides(args)) as session:
         report = student_report(session, deployment.keys, args.student, args.time, args.timeout)
     if args.json:
         print(json.dumps(report))
@@ -197,30 +195,15 @@ def _configure_simulate(parser: argparse.ArgumentParser) -> None:
 def _run_simulate(args: argparse.Namespace) -> int:
     deployment = load_deployment(args.deployment)
     floor = find_floor(deployment, args.floor)
-    sim = floor.sim
-    world = FloorWorld(floor.tiles, floor.columns)
-    world.add_walkers(
-        [s.tags[0] for s in floor.students], seed=sim.seed, step_s=sim.step_s, jump=sim.jump, jump_s=sim.jump_s
-    )
+    world = walking_world(floor)
+    link_dir = Path(args.link_dir).absolute()
     masters: list[SimMaster] = []
     try:
-        for index, master in enumerate(floor.masters):
-            masters.append(
-                SimMaster(
-                    world,
-                    master.tiles,
-                    model=floor.model(master.baud),
-                    error_rate=sim.error_rate if args.error_rate is None else args.error_rate,
-                    garble_rate=sim.garble_rate,
-                    silence_rate=sim.silence_rate,
-                    pc_overhead_ms=sim.pc_overhead_ms,
-                    seed=sim.seed * 1000 + index,
-                    link=Path(args.link_dir) / f"{floor.id}-{master.id}",
-                    name=f"sim-{floor.id}-{master.id}",
-                )
-            )
-            print(f"{master.id}={masters[-1].path}", flush=True)
-        print("simulated masters ready (pass them with --master ID=PATH; Ctrl-C stops)", flush=True)
+        for master in floor.masters:
+            link = link_dir / f"{floor.id}-{master.id}"
+            masters.append(simulated_master(floor, master, world, error_rate=args.error_rate, link=link))
+            print(f"{master.id}=master://{masters[-1].path}", flush=True)
+        print("simulated masters ready (pass them with --master ID=SPEC; Ctrl-C stops)", flush=True)
         run_until_signal(threading.Event())
     finally:
         for master_sim in masters:

@@ -1,1 +1,1 @@
-"""The interactive floor (E-Playground): master-circuit driver, simulated masters, student registry, floor agent."""
+"""The interactive floor (E-Playground): master drivers (``master:``, ``sim://``), student registry, floor agent."""

@@ -1,13 +1,13 @@
-"""Exceptions of the floor package.
+"""Exceptions of the floor wing.
 
-Master-circuit errors are reader errors too (:mod:`roomsense.agents.runtime.devices.errors`), so code that
-handles any serial reader's failures handles a master's as well.
+Master-circuit errors are device errors too (:mod:`roomsense.agents.runtime.devices.errors`), so code that
+handles any serial device's failures handles a master's as well.
 """
 
 from __future__ import annotations
 
-from roomsense.agents.errors import AgentError
 from roomsense.agents.runtime.devices.errors import FrameError, ReaderDisconnected, ReaderError, ReaderTimeout
+from roomsense.agents.runtime.errors import AgentError
 
 
 class FloorError(AgentError):
@@ -44,7 +44,3 @@ class MasterGarbled(MasterError, FrameError):
 
 class RegistryError(FloorError):
     """The student registry cannot be opened, or an entry is invalid."""
-
-
-class SimulationError(FloorError):
-    """A simulated master could not be set up."""

@@ -1,10 +1,11 @@
 """The PC side of a master circuit: write a tile's address byte, read its W-byte answer.
 
-The driver takes a pyserial URL or device path, never a port object, so the
-same code runs against a USB-UART adapter, ``socket://`` or a pty driven by the
-simulated master. Every failure is a typed :class:`~.errors.MasterError`
-subclass, counted in :class:`MasterStats`; after a timeout or a garbled frame
-the driver drains the line so a late answer cannot shift the next one.
+The driver is the ``master`` driver of the device registry: ``master:///dev/ttyUSB0``,
+``master:socket://host:port?baud=38400`` (see :mod:`roomsense.agents.runtime.devices`). It opens
+a pyserial URL or device path, never a port object, so the same code runs against a USB-UART
+adapter, ``socket://`` or a pty driven by the simulated master. Every failure is a typed
+:class:`~.errors.MasterError` subclass, counted in :class:`MasterStats`; after a timeout or a
+garbled frame the driver drains the line so a late answer cannot shift the next one.
 """
 
 from __future__ import annotations
@@ -12,10 +13,14 @@ from __future__ import annotations
 import logging
 import time
 from collections import Counter
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
+from typing import ClassVar
 
 import serial
 
+from roomsense.agents.runtime.devices import DeviceContext, DeviceSpec
+from roomsense.protocol.floor.config import FloorConfig, MasterConfig
 from roomsense.protocol.floor.frame import (
     ErrorCode,
     MasterFrameError,
@@ -59,18 +64,29 @@ class MasterStats:
 
 
 class MasterDriver:
-    """One master circuit on one serial line. Not thread-safe: one scanning thread owns it."""
+    """One master circuit on one serial line. Not thread-safe: one scanning thread owns it.
+
+    The port is opened at once (a failure is :class:`~.errors.MasterDisconnected`) unless
+    ``lazy``; :meth:`open` opens it (again) after a failure closed it.
+    """
+
+    driver_name: ClassVar[str] = "master"
+    needs_port: ClassVar[bool] = True
+    default_baud: ClassVar[int] = 38400
+    option_types: ClassVar[Mapping[str, type]] = {}
+    """Spec options besides the common ``baud`` and ``lazy``: none."""
 
     def __init__(
         self,
-        spec: str,
+        url: str,
         *,
         master_id: str = "master",
         w: int = 13,
         baud: int = 38400,
         timeout_s: float = 0.05,
+        lazy: bool = False,
     ) -> None:
-        self.spec = spec
+        self.url = url
         self.master_id = master_id
         self.w = check_w(w)
         self.baud = baud
@@ -78,6 +94,25 @@ class MasterDriver:
         self.stats = MasterStats()
         self._port: serial.SerialBase | None = None
         self._warned_at = -WARN_EVERY_S
+        if not lazy:
+            self.open()
+
+    @classmethod
+    def from_spec(
+        cls, spec: DeviceSpec, context: DeviceContext, *, baud: int | None = None, lazy: bool = False
+    ) -> MasterDriver:
+        """The driver for ``master:<url>``: W and the poll timeout from the floor (``context.owner``), if given.
+
+        The baud rate is the spec's, else the master's (``context.config``), else 38400.
+        """
+        floor = context.owner if isinstance(context.owner, FloorConfig) else None
+        master = context.config if isinstance(context.config, MasterConfig) else None
+        baud = baud or (master.baud if master is not None else cls.default_baud)
+        if floor is None:
+            return cls(spec.url, master_id=context.name, baud=baud, lazy=lazy)
+        return cls(
+            spec.url, master_id=context.name, w=floor.w, baud=baud, timeout_s=floor.poll_timeout_s(baud), lazy=lazy
+        )
 
     @property
     def timeout_s(self) -> float:
@@ -97,17 +132,22 @@ class MasterDriver:
         return self._port is not None
 
     def open(self) -> MasterDriver:
+        """Open the port unless it is open; :class:`~.errors.MasterDisconnected` when it cannot be."""
         if self._port is not None:
             return self
         try:
-            self._port = serial.serial_for_url(self.spec, baudrate=self.baud, timeout=self.timeout_s)
+            self._port = serial.serial_for_url(self.url, baudrate=self.baud, timeout=self.timeout_s)
         except (serial.SerialException, OSError, ValueError) as exc:
             self.stats.disconnects += 1
-            raise MasterDisconnected(f"cannot open {self.spec!r}: {exc}", master=self.master_id) from exc
+            raise MasterDisconnected(f"cannot open {self.url!r}: {exc}", master=self.master_id) from exc
         self._port.reset_input_buffer()
         return self
 
     def close(self) -> None:
+        """Close the port (the driver is done with the device)."""
+        self._drop_port()
+
+    def _drop_port(self) -> None:
         port, self._port = self._port, None
         if port is not None:
             try:
@@ -134,7 +174,7 @@ class MasterDriver:
             frame = port.read(self.w)
         except (serial.SerialException, OSError) as exc:
             self.stats.disconnects += 1
-            self.close()
+            self._drop_port()
             raise MasterDisconnected(f"serial I/O failed: {exc}", master=self.master_id, tile=tile) from exc
         if len(frame) < self.w:
             self.stats.timeouts += 1
@@ -186,7 +226,7 @@ class MasterDriver:
                 stats.polls,
             )
 
-    def scan(self, tiles: tuple[int, ...] | list[int]) -> list[TileReading]:
+    def scan(self, tiles: Sequence[int]) -> list[TileReading]:
         """Poll ``tiles`` in turn (the paper's reference model); never raises for one tile's failure."""
         return [self.poll_safe(tile) for tile in tiles]
 
@@ -208,5 +248,5 @@ class MasterDriver:
                 port.timeout = previous_timeout
         except (serial.SerialException, OSError) as exc:
             self.stats.disconnects += 1
-            self.close()
+            self._drop_port()
             raise MasterDisconnected(f"serial I/O failed while resynchronising: {exc}", master=self.master_id) from exc

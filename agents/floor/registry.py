@@ -1,9 +1,9 @@
 """The student registry: which child wears which tag (the paper's storage and mapping modules).
 
-SQLite, one file per floor (``students_db`` in the deployment): a ``students``
-table (id, name, class) and a ``tags`` table (tag → student). A child may wear
-several tags (one per foot band); a tag belongs to one child. The player id in
-floor events is the student's ``id``.
+SQLite, one file per floor (``students_db`` in the deployment, relative to the
+deployment's folder): a ``students`` table (id, name, class) and a ``tags`` table
+(tag → student). A child may wear several tags (one per foot band); a tag belongs
+to one child. The player id in floor events is the student's ``id``.
 """
 
 from __future__ import annotations
@@ -13,8 +13,10 @@ import threading
 from dataclasses import dataclass
 from pathlib import Path
 
-from roomsense.agents.history.errors import BackendError
-from roomsense.agents.history.sqlite import migrate, open_sqlite, sqlite_path
+from roomsense.agents.runtime.errors import DatabaseError
+from roomsense.agents.runtime.sqlite import migrate, open_sqlite, sqlite_path
+from roomsense.protocol.deployment import Deployment
+from roomsense.protocol.floor.config import FloorConfig
 from roomsense.protocol.floor.frame import normalize_tag
 from roomsense.protocol.keys import check_chunk
 
@@ -52,15 +54,15 @@ def student_id_for(name: str) -> str:
     return slug
 
 
-def db_path(url: str) -> Path:
-    """The file named by ``sqlite:///relative``, ``sqlite:////absolute`` or a plain path.
+def registry_path(deployment: Deployment, floor: FloorConfig) -> Path:
+    """The file of the floor's ``students_db`` (``sqlite:///relative``, ``sqlite:////absolute`` or a path).
 
-    Relative paths are relative to the current directory, as the history store's are.
+    A relative path is relative to the deployment's folder, like every path a deployment names.
     """
     try:
-        return Path(sqlite_path(url))
-    except BackendError as exc:
-        raise RegistryError(f"students_db: {exc}") from None
+        return Path(sqlite_path(deployment.resolve_url(floor.students_db)))
+    except DatabaseError as exc:
+        raise RegistryError(f"floor {floor.id!r}: students_db: {exc}") from None
 
 
 class StudentRegistry:
@@ -71,7 +73,7 @@ class StudentRegistry:
         try:
             self._db = open_sqlite(self.path)
             migrate(self._db, MIGRATIONS)
-        except BackendError as exc:
+        except DatabaseError as exc:
             raise RegistryError(f"student registry {self.path}: {exc}") from exc
         self._lock = threading.Lock()
 

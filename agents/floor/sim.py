@@ -11,6 +11,13 @@ when its last bit would have arrived. Each slave's RDM6300 produces a new
 reading only once per decode time (eq. 1). A seeded share of polls is answered
 with a wireless error frame (the paper observed 11.08 %); garbled and missing
 answers can be injected too.
+
+:class:`SimMasterDriver` is the master driver ``sim://`` of the device registry: it starts
+a :class:`SimMaster` for the master it is opened for and talks to it through the ordinary
+:class:`~.master.MasterDriver`. The masters of one floor share one :class:`FloorWorld`
+through their agent's :class:`~roomsense.agents.runtime.devices.DeviceScope`
+(:func:`floor_world`): the floor's students walk in it, unless a world was placed there
+first (a test that puts children on tiles by hand).
 """
 
 from __future__ import annotations
@@ -25,11 +32,14 @@ from collections.abc import Callable, Iterable
 from dataclasses import dataclass
 from pathlib import Path
 
+from roomsense.agents.runtime.devices import DeviceContext, DeviceScope, DeviceSpec, ReaderSpecError
 from roomsense.agents.runtime.devices.transport import PtyTransport
+from roomsense.agents.runtime.errors import SimulationError
+from roomsense.protocol.floor.config import FloorConfig, MasterConfig
 from roomsense.protocol.floor.frame import ErrorCode, TileReading, check_w, encode_reply, normalize_tag
 from roomsense.protocol.floor.latency import T_PC_SERIAL_COMM_MS, LatencyModel
 
-from .errors import SimulationError
+from .master import MasterDriver
 
 # ---------------------------------------------------------------- the world
 
@@ -149,11 +159,6 @@ class SimMasterStats:
     silent: int = 0
     unknown_tile: int = 0
 
-    @property
-    def error_ratio(self) -> float:
-        answered = self.polls - self.silent
-        return self.wireless_errors / answered if answered else 0.0
-
 
 class _SlaveReader:
     """A tile's RDM6300: a new reading at most once per decode time, at a random phase."""
@@ -168,7 +173,7 @@ class _SlaveReader:
 class SimMaster:
     """One simulated master circuit answering on a pty (see the module docstring for the timing).
 
-    The pty is the reader package's :class:`~roomsense.agents.runtime.devices.transport.PtyTransport`:
+    The pty is the runtime's :class:`~roomsense.agents.runtime.devices.transport.PtyTransport`:
     drivers open :attr:`path`, a symlink (``link``, or one in a private temporary folder) to the
     current ``/dev/pts/N``. :meth:`stop` unplugs the device (drivers see an I/O error),
     :meth:`start` plugs it back in at the same path.
@@ -335,3 +340,93 @@ class SimMaster:
             index = end
             done = due
         return done
+
+
+# ---------------------------------------------------------------- a floor's simulation, from its config
+
+
+def walking_world(floor: FloorConfig) -> FloorWorld:
+    """A world of the floor's size where each student (by the first tag it wears) walks as ``floor.sim`` says."""
+    sim = floor.sim
+    world = FloorWorld(floor.tiles, floor.columns)
+    tags = [student.tags[0] for student in floor.students if student.tags]
+    world.add_walkers(tags, seed=sim.seed, step_s=sim.step_s, jump=sim.jump, jump_s=sim.jump_s)
+    return world
+
+
+def floor_world(scope: DeviceScope, floor: FloorConfig, world: FloorWorld | None = None) -> FloorWorld:
+    """The world the floor's simulated masters share in ``scope``; the first call decides which.
+
+    ``world`` if given (children placed by hand), else :func:`walking_world`.
+    """
+    return scope.shared(("floor-world", floor.id), lambda: world if world is not None else walking_world(floor))
+
+
+def simulated_master(
+    floor: FloorConfig,
+    master: MasterConfig,
+    world: FloorWorld,
+    *,
+    baud: int | None = None,
+    error_rate: float | None = None,
+    link: str | Path | None = None,
+) -> SimMaster:
+    """The simulated circuit of one of the floor's masters, timed and faulty as the floor's ``sim`` says."""
+    sim = floor.sim
+    return SimMaster(
+        world,
+        master.tiles,
+        model=floor.model(baud or master.baud),
+        error_rate=sim.error_rate if error_rate is None else error_rate,
+        garble_rate=sim.garble_rate,
+        silence_rate=sim.silence_rate,
+        pc_overhead_ms=sim.pc_overhead_ms,
+        seed=sim.seed * 1000 + floor.masters.index(master),
+        link=link,
+        name=f"sim-{floor.id}-{master.id}",
+    )
+
+
+class SimMasterDriver(MasterDriver):
+    """``sim://``: the master driver over a :class:`SimMaster` of its own, which :meth:`close` closes too."""
+
+    driver_name = "sim"
+    needs_port = False
+
+    def __init__(
+        self, device: SimMaster, *, master_id: str, w: int, baud: int, timeout_s: float, lazy: bool = False
+    ) -> None:
+        self.device = device
+        super().__init__(device.path, master_id=master_id, w=w, baud=baud, timeout_s=timeout_s, lazy=lazy)
+
+    @classmethod
+    def from_spec(
+        cls, spec: DeviceSpec, context: DeviceContext, *, baud: int | None = None, lazy: bool = False
+    ) -> SimMasterDriver:
+        floor, master = context.owner, context.config
+        if not isinstance(floor, FloorConfig) or not isinstance(master, MasterConfig):
+            raise ReaderSpecError(
+                f"{spec.text!r}: a simulated master is opened for a floor's master "
+                "(DeviceContext owner=FloorConfig, config=MasterConfig)",
+                reader=context.name,
+            )
+        baud = baud or master.baud
+        device = simulated_master(floor, master, floor_world(context.scope, floor), baud=baud)
+        try:
+            return cls(
+                device,
+                master_id=context.name,
+                w=floor.w,
+                baud=baud,
+                timeout_s=floor.poll_timeout_s(baud),
+                lazy=lazy,
+            )
+        except BaseException:
+            device.close()
+            raise
+
+    def close(self) -> None:
+        try:
+            super().close()
+        finally:
+            self.device.close()

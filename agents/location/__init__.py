@@ -1,1 +1,1 @@
-"""Terminals over tag grids: the location server (network-based) and terminal agents (user-based or simulated)."""
+"""Terminals over tag grids: the location server, terminal agents (server- or user-based), the ``sim://`` reader."""

@@ -2,11 +2,15 @@
 
 from __future__ import annotations
 
-from roomsense.agents.errors import AgentError
+from roomsense.agents.runtime.errors import AgentError, QueryRefused
 
 
 class LocationAgentError(AgentError):
     """A location server or terminal agent cannot run as configured; the message says what is wrong."""
+
+
+class TagListError(LocationAgentError, QueryRefused):
+    """A tag list the location server cannot use (no payload, another terminal than its key names)."""
 
 
 class EstimateQueryError(LocationAgentError):

@@ -5,8 +5,8 @@ from __future__ import annotations
 import msgspec
 import zenoh
 
-from roomsense.agents.session import put_message, stamp
-from roomsense.protocol.keys import Keys
+from roomsense.agents.runtime import Bus
+from roomsense.protocol import codec
 from roomsense.protocol.messages import LocationEstimate, Pose
 
 TERMINAL_READER = "reader"
@@ -31,25 +31,20 @@ def estimate_to_pose(estimate: LocationEstimate, room: str = "") -> Pose:
     )
 
 
-def stamp_estimate(session: zenoh.Session, estimate: LocationEstimate) -> tuple[LocationEstimate, zenoh.Timestamp]:
+def stamp_estimate(bus: Bus, estimate: LocationEstimate) -> tuple[LocationEstimate, zenoh.Timestamp]:
     """The estimate with a fresh HLC time when its tag list carried none, and the sample timestamp."""
-    now, hlc, timestamp = stamp(session)
+    now, hlc, timestamp = bus.stamp()
     if estimate.time <= 0 or not estimate.hlc:
         estimate = msgspec.structs.replace(estimate, time=now, hlc=hlc)
     return estimate, timestamp
 
 
 def publish_estimate(
-    session: zenoh.Session, keys: Keys, estimate: LocationEstimate, *, room: str = "", fmt: str = "json"
+    bus: Bus, estimate: LocationEstimate, *, room: str = "", fmt: codec.Format = "json"
 ) -> LocationEstimate:
     """Put the estimate on ``location/<terminal>/estimate`` and its Pose on ``objects/<terminal>/pose``."""
-    estimate, timestamp = stamp_estimate(session, estimate)
-    put_message(session, keys.location(estimate.terminal, "estimate"), estimate, fmt=fmt, timestamp=timestamp)  # type: ignore[arg-type]
-    put_message(
-        session,
-        keys.object_pose(estimate.terminal),
-        estimate_to_pose(estimate, room),
-        fmt=fmt,
-        timestamp=timestamp,  # type: ignore[arg-type]
-    )
+    estimate, timestamp = stamp_estimate(bus, estimate)
+    keys = bus.keys
+    bus.put(keys.location(estimate.terminal, "estimate"), estimate, fmt=fmt, timestamp=timestamp)
+    bus.put(keys.object_pose(estimate.terminal), estimate_to_pose(estimate, room), fmt=fmt, timestamp=timestamp)
     return estimate

@@ -16,7 +16,7 @@ from dataclasses import dataclass
 
 import zenoh
 
-from roomsense.agents.session import SampleWorker, decode_sample, parse_selector_params, reply_error
+from roomsense.agents.runtime import Agent, Bus, Item, QueryRefused, Request, SampleWorker
 from roomsense.protocol import codec
 from roomsense.protocol.deployment import Deployment
 from roomsense.protocol.errors import ProtocolError
@@ -25,7 +25,7 @@ from roomsense.protocol.location.algorithms import check_algorithm
 from roomsense.protocol.location.estimator import LocationEstimator
 from roomsense.protocol.messages import LocationEstimate, TagList
 
-from .errors import LocationAgentError
+from .errors import TagListError
 from .publish import publish_estimate, stamp_estimate
 from .repository import load_estimator
 
@@ -42,34 +42,50 @@ class ServerCounters:
     """Tag lists that read no tag at all (a terminal off the grid): no estimate, not an error."""
 
 
-class LocationServer:
-    """Serves one deployment's terminals; use as a context manager around an open session."""
+class LocationServer(Agent):
+    """Locates one deployment's terminals; ``algorithm`` overrides every terminal's own."""
+
+    kind = "location"
 
     def __init__(
         self,
         deployment: Deployment,
-        session: zenoh.Session,
         *,
+        agent_id: str = "main",
         algorithm: str | None = None,
         estimator: LocationEstimator | None = None,
         fmt: codec.Format = "json",
     ) -> None:
-        self.deployment = deployment
-        self.keys = deployment.keys
-        self.session = session
+        super().__init__(deployment, agent_id)
         self.estimator = estimator or load_estimator(deployment)
         self.default_algorithm = check_algorithm(algorithm) if algorithm else None
         self.algorithms = {t.id: t.algorithm for t in deployment.terminals}
         self.fmt = fmt
         self.counters = ServerCounters()
-        self._taglists = SampleWorker(self._on_taglist_sample, name="location-taglists")
-        self._queries = SampleWorker(self._on_query, name="location-queries")
-        self._subscriber: zenoh.Subscriber | None = None
-        self._queryable: zenoh.Queryable | None = None
+        self._taglists: SampleWorker | None = None
 
     @property
     def query_key(self) -> str:
         return self.keys.location("estimate")
+
+    # ---------------------------------------------------------------- the agent's hooks
+
+    def declare(self, bus: Bus) -> None:
+        self._taglists = bus.worker(self._on_taglist, name="location-taglists")
+        bus.subscribe(self.keys.location("*", "taglist"), self._taglists.on_sample)
+        bus.serve(self.query_key, self._answer, name="location-queries")
+
+    def describe(self) -> str:
+        return (
+            f"location server {self.agent_id}: {len(self.estimator.repository)} tags, queryable {self.query_key}, "
+            f"tag lists on {self.keys.location('*', 'taglist')}"
+        )
+
+    def drain(self, timeout: float = 5.0) -> bool:
+        """Wait until every tag list received so far has been handled; False on timeout."""
+        return self._taglists is None or self._taglists.drain(timeout)
+
+    # ---------------------------------------------------------------- estimating
 
     def algorithm_for(self, terminal: str, override: str | None = None) -> str:
         if override:
@@ -84,78 +100,48 @@ class LocationServer:
     def handle_taglist(self, taglist: TagList) -> LocationEstimate:
         """Estimate and publish (estimate + pose); returns the published estimate."""
         estimate = self.estimate(taglist)
-        published = publish_estimate(self.session, self.keys, estimate, room=self.deployment.room, fmt=self.fmt)
+        published = publish_estimate(self.bus, estimate, room=self.deployment.room, fmt=self.fmt)
         self.counters.estimates += 1
         return published
 
-    # ---------------------------------------------------------------- zenoh side
+    # ---------------------------------------------------------------- the two ways in
 
-    def start(self) -> LocationServer:
-        if self._subscriber is not None:
-            raise LocationAgentError("the location server is already started")
-        self._subscriber = self.session.declare_subscriber(self.keys.location("*", "taglist"), self._taglists)
-        self._queryable = self.session.declare_queryable(self.query_key, self._queries)
-        return self
-
-    def close(self) -> None:
-        for entity in (self._subscriber, self._queryable):
-            if entity is not None:
-                entity.undeclare()
-        self._subscriber = self._queryable = None
-        self._taglists.close()
-        self._queries.close()
-
-    def __enter__(self) -> LocationServer:
-        return self.start()
-
-    def __exit__(self, *_exc: object) -> None:
-        self.close()
-
-    def drain(self, timeout: float = 5.0) -> bool:
-        return self._taglists.drain(timeout) and self._queries.drain(timeout)
-
-    def _on_taglist_sample(self, sample: zenoh.Sample) -> None:
+    def _on_taglist(self, item: Item) -> None:
         self.counters.taglists += 1
         try:
-            taglist = decode_sample(sample, TagList)
-            key_terminal = self.keys.relative(str(sample.key_expr))[1]
+            taglist: TagList = codec.decode(item.payload, TagList, codec.format_of(item.encoding))
+            key_terminal = self.keys.relative(item.key)[1]
             if taglist.terminal != key_terminal:
-                raise LocationAgentError(
-                    f"{sample.key_expr}: tag list names terminal {taglist.terminal!r}, the key {key_terminal!r}"
-                )
+                raise TagListError(f"tag list names terminal {taglist.terminal!r}, the key {key_terminal!r}")
             if not taglist.tags:
                 self.counters.empty += 1
                 return
             self.handle_taglist(taglist)
-        except (ProtocolError, LocationAgentError) as exc:
+        except (ProtocolError, TagListError) as exc:
             self.counters.rejected += 1
-            log.warning("rejected tag list: %s", exc)
+            log.warning("rejected tag list on %s: %s", item.key, exc)
 
-    def _on_query(self, query: zenoh.Query) -> None:
+    def _answer(self, request: Request) -> None:
+        """Reply with the estimate in the server's format; a refusal is the bus's error reply."""
         self.counters.queries += 1
+        query = request.query
         try:
-            try:
-                payload = query.payload
-                if payload is None:
-                    raise LocationAgentError(f"{self.query_key}: the query carries no TagList payload")
-                encoding = str(query.encoding) if query.encoding is not None else ""
-                taglist = codec.decode(payload.to_bytes(), TagList, codec.format_of(encoding))
-                params = parse_selector_params(query)
-                estimate = self.estimate(taglist, params.get("algorithm"))
-                estimate, _ = stamp_estimate(self.session, estimate)
-            except (ProtocolError, LocationAgentError) as exc:
-                self.counters.rejected += 1
-                log.warning("rejected location query: %s", exc)
-                reply_error(query, str(exc))
-                return
-            except Exception as exc:
-                self.counters.rejected += 1
-                log.exception("location query failed")
-                reply_error(query, f"the location server failed on this tag list: {type(exc).__name__}: {exc}")
-                return
-            query.reply(
-                self.query_key, codec.encode(estimate, self.fmt), encoding=codec.encoding_for(estimate, self.fmt)
-            )
-            self.counters.estimates += 1
-        finally:
-            query.drop()
+            taglist = _query_taglist(query, self.query_key)
+            estimate, _ = stamp_estimate(self.bus, self.estimate(taglist, request.params.get("algorithm")))
+        except (ProtocolError, QueryRefused) as exc:
+            self.counters.rejected += 1
+            log.warning("rejected location query: %s", exc)
+            raise
+        except Exception:
+            self.counters.rejected += 1
+            raise
+        query.reply(self.query_key, codec.encode(estimate, self.fmt), encoding=codec.encoding_for(estimate, self.fmt))
+        self.counters.estimates += 1
+
+
+def _query_taglist(query: zenoh.Query, key: str) -> TagList:
+    payload = query.payload
+    if payload is None:
+        raise TagListError(f"{key}: the query carries no TagList payload")
+    encoding = str(query.encoding) if query.encoding is not None else ""
+    return codec.decode(payload.to_bytes(), TagList, codec.format_of(encoding))

@@ -13,12 +13,11 @@ from .frame import MIN_W, normalize_tag
 from .latency import T_PC_SERIAL_COMM_MS, LatencyModel
 
 
-class MasterConfig(ConfigStruct):
-    """One master circuit: a serial URL and the tile addresses it polls.
+class MasterConfig(ConfigStruct, frozen=True):
+    """One master circuit: its device spec and the tile addresses it polls.
 
-    ``spec`` is a pyserial URL or device path (``/dev/ttyUSB0``, ``socket://…``,
-    ``loop://``) or ``sim-master://`` for a simulated master the floor agent
-    starts itself on a pty.
+    ``spec`` is a master spec (``master:///dev/ttyUSB0``, ``master:socket://host:port``)
+    or ``sim://`` for a simulated master the floor agent starts itself on a pty.
     """
 
     id: str
@@ -27,7 +26,7 @@ class MasterConfig(ConfigStruct):
     baud: int = 38400
 
 
-class StudentConfig(ConfigStruct):
+class StudentConfig(ConfigStruct, frozen=True):
     """A child and the tag(s) it wears (one per foot band). ``id`` is the player id in events."""
 
     id: str
@@ -36,8 +35,8 @@ class StudentConfig(ConfigStruct):
     class_name: str = msgspec.field(default="", name="class")
 
 
-class FloorSimConfig(ConfigStruct):
-    """How ``sim-master://`` masters behave: the paper's error rate and children walking about.
+class FloorSimConfig(ConfigStruct, frozen=True):
+    """How ``sim://`` masters behave: the paper's error rate and children walking about.
 
     Every student walks: after ``step_s`` (± half of it) on a tile it steps to a
     free neighbouring tile; with probability ``jump`` a step is a jump that
@@ -56,7 +55,7 @@ class FloorSimConfig(ConfigStruct):
     pc_overhead_ms: float = T_PC_SERIAL_COMM_MS
 
 
-class FloorConfig(ConfigStruct):
+class FloorConfig(ConfigStruct, frozen=True):
     """A floor of ``tiles`` tiles laid out ``columns`` wide, numbered 1..N row by row.
 
     ``cycle_ms`` is the scan period (0: the reader's decode time ``t_reader_ms``,
@@ -65,6 +64,7 @@ class FloorConfig(ConfigStruct):
     many fresh cycles without its tag; ``timeout_ms`` bounds one poll (0: four
     times the model's ``T_scan-one-tile-mod``). ``unknown_tags`` says what a tag
     missing from the student registry becomes: a player ``tag-<ID>`` or nothing.
+    ``students_db`` is the student registry, relative to the deployment's folder.
     """
 
     id: str
@@ -122,9 +122,6 @@ class FloorConfig(ConfigStruct):
             self.origin[0] + (column + 0.5) * self.tile_width,
             self.origin[1] + (row + 0.5) * self.tile_height,
         )
-
-    def student_tags(self) -> dict[str, StudentConfig]:
-        return {normalize_tag(tag): student for student in self.students for tag in student.tags}
 
 
 def validate_floor(floor: FloorConfig, at: str, fail: Callable[[str, str], None]) -> None:

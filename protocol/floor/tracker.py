@@ -115,19 +115,19 @@ class OccupancyTracker:
                     left.append(Transition("left", presence.player, presence.tile, tag))
 
         for tag, tiles in seen.items():
-            presence = self._present.get(tag)
-            tile = self._choose_tile(tiles, presence)
-            if presence is not None and presence.tile == tile:
-                presence.missing = 0
+            current = self._present.get(tag)
+            tile = self._choose_tile(tiles, current)
+            if current is not None and current.tile == tile:
+                current.missing = 0
                 continue
-            player = presence.player if presence is not None else self._player_of(tag)
+            player = current.player if current is not None else self._player_of(tag)
             if player is None:
                 if tag not in stats.unknown:
                     stats.unknown.add(tag)
                 stats.unknown_tags += 1
                 continue
-            if presence is not None:
-                left.append(Transition("left", presence.player, presence.tile, tag))
+            if current is not None:
+                left.append(Transition("left", current.player, current.tile, tag))
             self._present[tag] = _Presence(tile, player)
             entered.append(Transition("entered", player, tile, tag))
         return left + entered

@@ -39,7 +39,7 @@ def check_algorithm(name: str) -> Algorithm:
     """``name`` as an :data:`Algorithm`, or :class:`UnknownAlgorithmError` listing the known ones."""
     if name not in ALGORITHMS:
         raise UnknownAlgorithmError(f"unknown positioning algorithm {name!r} (known: {', '.join(ALGORITHMS)})")
-    return name  # type: ignore[return-value]
+    return name
 
 
 def _masked_mean(positions: FloatArray, weights: FloatArray) -> FloatArray:

@@ -7,7 +7,7 @@ from typing import Literal
 from roomsense.protocol.configbase import ConfigStruct, Point
 
 
-class PathLossConfig(ConfigStruct):
+class PathLossConfig(ConfigStruct, frozen=True):
     """The grid's two-way path-loss model (eq. 1-2), used to turn RSS into ranges; distances in metres."""
 
     tx_power_dbm: float = 30.0
@@ -17,7 +17,7 @@ class PathLossConfig(ConfigStruct):
     min_distance_m: float = 0.1
 
 
-class TagGridConfig(ConfigStruct):
+class TagGridConfig(ConfigStruct, frozen=True):
     """A square grid of tags ``spacing`` cm apart covering ``length`` x ``width`` cm from ``origin``.
 
     Tag ids are ``<prefix><row>-<column>`` (1-based) unless a CSV ``file`` lists them.
@@ -33,7 +33,7 @@ class TagGridConfig(ConfigStruct):
     path_loss: PathLossConfig = PathLossConfig()
 
 
-class TerminalSimConfig(ConfigStruct):
+class TerminalSimConfig(ConfigStruct, frozen=True):
     """How a simulated terminal walks its grid and reads it (the simulator's single-user physics).
 
     ``fading_var_db`` is the paper's fading degree sigma^2; ``miss`` the bound alpha of the
@@ -49,7 +49,7 @@ class TerminalSimConfig(ConfigStruct):
     seed: int = 0
 
 
-class TerminalConfig(ConfigStruct):
+class TerminalConfig(ConfigStruct, frozen=True):
     """A reader-carrying terminal; ``mode`` is the paper's server-based or user-based positioning."""
 
     id: str

@@ -12,7 +12,6 @@ from __future__ import annotations
 import math
 from collections.abc import Mapping
 
-import msgspec
 import numpy as np
 
 from roomsense.protocol.messages import LocationEstimate, TagList
@@ -122,9 +121,8 @@ class LocationEstimator:
             quality.append("fallback:sa")
             mean = xy.mean(axis=0)
             x, y, used, used_algorithm = float(mean[0]), float(mean[1]), tags, "sa"
-        error = self._error_estimate(used_algorithm, (x, y), tags, xy, strongest)
-        if not math.isfinite(error):
-            error = None
+        residual = self._error_estimate(used_algorithm, (x, y), tags, xy, strongest)
+        error = residual if math.isfinite(residual) else None
         return LocationEstimate(
             terminal=taglist.terminal,
             seq=taglist.seq,
@@ -181,7 +179,7 @@ class LocationEstimator:
         tags: list[str],
         xy: np.ndarray,
         rss: Mapping[str, float | None],
-    ) -> float | None:
+    ) -> float:
         """cm: the RMS range residual for ``ml``/``nls``; the standard error of the tag mean otherwise."""
         offsets = np.hypot(xy[:, 0] - estimate[0], xy[:, 1] - estimate[1])
         if algorithm in ("ml", "nls"):
@@ -189,8 +187,3 @@ class LocationEstimator:
             residual = offsets - self._ranges(tags, values)
             return float(np.sqrt(np.nanmean(residual**2)))
         return float(np.sqrt(np.mean(offsets**2) / len(tags)))
-
-
-def replace_time(estimate: LocationEstimate, time: float, hlc: str) -> LocationEstimate:
-    """The estimate stamped with the publishing session's time."""
-    return msgspec.structs.replace(estimate, time=time, hlc=hlc)

@@ -1,16 +1,18 @@
-"""The interference simulator: reproducible, and showing the paper's main findings at its defaults."""
+"""The interference simulator: reproducible, and showing the paper's main findings at its defaults; its command."""
 
 from __future__ import annotations
 
 import csv
 import itertools
+from pathlib import Path
 
 import numpy as np
 import pytest
 
-from roomsense.agents.sim.interference import SimParams, SimulationError, simulate
+from roomsense.agents.cli import main
+from roomsense.agents.runtime import SimulationError
+from roomsense.agents.sim.interference import SimParams, simulate
 from roomsense.agents.sim.interference_figures import FIGURES, figure, run_figure, text_table, write_csv
-from roomsense.protocol.location.readermodel import ReaderModel
 
 RUNS = 1500
 
@@ -88,17 +90,6 @@ def test_bad_parameters_name_the_parameter() -> None:
         figure("11")
 
 
-def test_reader_model_reads_within_its_range_strongest_first() -> None:
-    xs, ys = np.meshgrid(np.arange(0.0, 11.0), np.arange(0.0, 11.0))
-    tags = np.column_stack([xs.ravel(), ys.ravel()])
-    reader = ReaderModel(tags, read_range=3.0, fading_var_db=0.0, doi=0.0, miss=0.0, seed=1)
-    index, rss = reader.read((5.0, 5.0))
-    distance = np.hypot(tags[index, 0] - 5.0, tags[index, 1] - 5.0)
-    assert len(index) == int((np.hypot(tags[:, 0] - 5, tags[:, 1] - 5) <= 3.0).sum())
-    assert (distance <= 3.0).all()
-    assert (np.diff(rss) <= 0).all()
-
-
 def test_every_figure_is_defined_with_the_paper_series() -> None:
     assert sorted(FIGURES) == sorted(f"{n}{p}" for n in range(3, 11) for p in "ab")
     assert FIGURES["4a"].series == ("PA", "SA")
@@ -125,3 +116,21 @@ def test_flops_figure_ranks_the_algorithms() -> None:
     assert list(data.columns) == ["SA", "WA", "ML", "NLS"]
     first = [data.columns[name][0] for name in data.columns]
     assert first == sorted(first)
+
+
+def test_sim_interference_writes_the_figure_csv_and_a_table(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    status = main(["sim", "interference", "--figure", "3a", "--runs", "30", "--seed", "4", "--out", str(tmp_path)])
+    assert status == 0
+    out, err = capsys.readouterr()
+    rows = list(csv.reader((tmp_path / "fig3a.csv").open()))
+    assert rows[0] == ["delta", "SA", "WA", "ML"]
+    assert len(rows) == 6
+    assert "Fig. 3a" in out and "localized" in out
+    assert "fig.  3a [" in err and err.rstrip().endswith("5/5")  # one chunk per point
+
+
+def test_sim_interference_sigma_reading_has_its_own_file(tmp_path: Path) -> None:
+    args = ["sim", "interference", "-f", "6a", "-n", "10", "--fading", "sigma", "--nls", "-q", "--no-plot"]
+    assert main([*args, "--out", str(tmp_path)]) == 0
+    rows = list(csv.reader((tmp_path / "fig6a-sigma.csv").open()))
+    assert rows[0] == ["sigma2", "SA", "WA", "ML", "NLS"]

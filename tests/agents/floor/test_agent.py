@@ -3,24 +3,29 @@
 from __future__ import annotations
 
 import itertools
+from collections.abc import Callable
 from pathlib import Path
 
+import msgspec
+import pytest
 import zenoh
 
 from roomsense.agents.floor.agent import FloorAgent, find_floor
-from roomsense.agents.floor.registry import StudentRegistry
-from roomsense.agents.floor.sim import FloorWorld
-from roomsense.agents.session import open_session
+from roomsense.agents.floor.errors import FloorError
+from roomsense.agents.floor.sim import FloorWorld, SimMasterDriver, floor_world
+from roomsense.agents.runtime import open_session
+from roomsense.agents.runtime.devices import DeviceScope, ReaderSpecError, open_device
+from roomsense.protocol.deployment import Deployment, parse_deployment
 from roomsense.protocol.messages import FloorEvent, Occupancy, PlayerEntered, PlayerLeft
 
-from ..support.waiting import wait_for
-from .floorkit import AMIRA, OMAR, Collector, fast_floor
+from ...support.waiting import wait_for
+from .floorkit import AMIRA, OMAR, Collector, fast_floor_text, running_floor
 
 
 def test_each_step_is_exactly_one_left_and_one_entered(
-    zenoh_endpoint: str, zenoh_client: zenoh.Session, tmp_path: Path
+    fast_floor: Callable[..., Deployment], zenoh_client: zenoh.Session
 ) -> None:
-    deployment = fast_floor(zenoh_endpoint, str(tmp_path / "students.sqlite3"))
+    deployment = fast_floor()
     floor = find_floor(deployment, "f1")
     keys = deployment.keys
     events = Collector(FloorEvent)
@@ -29,9 +34,7 @@ def test_each_step_is_exactly_one_left_and_one_entered(
     with (
         zenoh_client.declare_subscriber(keys.floor_events("*"), events),
         zenoh_client.declare_subscriber(keys.floor_occupancy("f1"), snapshots),
-        open_session(deployment) as session,
-        StudentRegistry(tmp_path / "students.sqlite3") as registry,
-        FloorAgent(deployment, floor, session, registry, world=world) as agent,
+        running_floor(deployment, world) as agent,
     ):
         wait_for(lambda: len(snapshots.snapshot()) >= 3, what="occupancy snapshots")
         path = [1, 2, 3, 6, 5]
@@ -66,8 +69,10 @@ def test_each_step_is_exactly_one_left_and_one_entered(
     assert all(s.cycle_ms > 0 and s.floor == "f1" for s in snapshots.snapshot())
 
 
-def test_two_children_and_an_unregistered_tag(zenoh_endpoint: str, zenoh_client: zenoh.Session, tmp_path: Path) -> None:
-    deployment = fast_floor(zenoh_endpoint, str(tmp_path / "students.sqlite3"), error_rate=0.0)
+def test_two_children_and_an_unregistered_tag(
+    fast_floor: Callable[..., Deployment], zenoh_client: zenoh.Session
+) -> None:
+    deployment = fast_floor(error_rate=0.0)
     floor = find_floor(deployment)
     events = Collector(FloorEvent)
     world = FloorWorld(floor.tiles, floor.columns)
@@ -76,35 +81,32 @@ def test_two_children_and_an_unregistered_tag(zenoh_endpoint: str, zenoh_client:
     world.place("00000000FF", 6)
     with (
         zenoh_client.declare_subscriber(deployment.keys.floor_events("f1"), events),
-        open_session(deployment) as session,
-        StudentRegistry(tmp_path / "students.sqlite3") as registry,
-        FloorAgent(deployment, floor, session, registry, world=world),
+        running_floor(deployment, world),
     ):
         wait_for(lambda: len(events.snapshot()) >= 3, what="three players")
-        replies = list(zenoh_client.get(deployment.keys.floor("f1", "state"), timeout=5.0))
+        replies = list(zenoh_client.get(deployment.keys.floor("*", "state"), timeout=5.0))
     players = {(e.object, e.tile) for e in events.snapshot() if isinstance(e, PlayerEntered)}
     assert players == {("amira", 2), ("omar", 4), ("tag-00000000FF", 6)}
     assert not [e for e in events.snapshot() if isinstance(e, PlayerLeft)]
-    state = replies[0].ok.payload.to_string()
+    (reply,) = replies
+    assert str(reply.ok.key_expr) == "school/test/floor/f1/state"
+    state = reply.ok.payload.to_string()
     assert '"floor":"f1"' in state and '"masters":{"m1"' in state
 
 
 def test_simulated_children_walk_by_themselves(
-    zenoh_endpoint: str, zenoh_client: zenoh.Session, tmp_path: Path
+    fast_floor: Callable[..., Deployment], zenoh_client: zenoh.Session
 ) -> None:
-    """Without a given world, ``sim-master://`` masters share one where the deployment's students walk."""
-    deployment = fast_floor(zenoh_endpoint, str(tmp_path / "students.sqlite3"))
+    """Without a world in their scope, ``sim://`` masters share one where the deployment's students walk."""
+    deployment = fast_floor()
     floor = find_floor(deployment)
     events = Collector(FloorEvent)
     with (
         zenoh_client.declare_subscriber(deployment.keys.floor_events("f1"), events),
-        open_session(deployment) as session,
-        StudentRegistry(tmp_path / "students.sqlite3") as registry,
-        FloorAgent(deployment, floor, session, registry) as agent,
+        running_floor(deployment) as agent,
     ):
         wait_for(lambda: len(events.snapshot()) >= 4, timeout=20, what="the children's steps")
-        assert agent.world is not None
-        positions = agent.world.positions()
+        positions = floor_world(agent.scope, floor).positions()
     assert set(positions) <= {AMIRA, OMAR}
     by_player: dict[str, list[FloorEvent]] = {}
     for event in events.snapshot():
@@ -117,22 +119,22 @@ def test_simulated_children_walk_by_themselves(
 
 
 def test_an_unplugged_master_makes_no_player_leave(
-    zenoh_endpoint: str, zenoh_client: zenoh.Session, tmp_path: Path
+    fast_floor: Callable[..., Deployment], zenoh_client: zenoh.Session
 ) -> None:
     """While the master is gone its tiles read as errors; plugged back in, the agent reopens it and goes on."""
-    deployment = fast_floor(zenoh_endpoint, str(tmp_path / "students.sqlite3"), error_rate=0.0)
+    deployment = fast_floor(error_rate=0.0)
     floor = find_floor(deployment)
     events = Collector(FloorEvent)
     world = FloorWorld(floor.tiles, floor.columns)
     world.place(AMIRA, 3)
     with (
         zenoh_client.declare_subscriber(deployment.keys.floor_events("f1"), events),
-        open_session(deployment) as session,
-        StudentRegistry(tmp_path / "students.sqlite3") as registry,
-        FloorAgent(deployment, floor, session, registry, world=world) as agent,
+        running_floor(deployment, world) as agent,
     ):
         wait_for(lambda: len(events.snapshot()) == 1, what="amira on tile 3")
-        (simulated,) = agent.simulators
+        (driver,) = agent.masters.values()
+        assert isinstance(driver, SimMasterDriver)
+        simulated = driver.device
         simulated.stop()
         wait_for(lambda: agent.master_stats()["m1"].disconnects >= 1, what="the agent seeing the unplug")
         cycles = agent.stats.cycles
@@ -144,18 +146,53 @@ def test_an_unplugged_master_makes_no_player_leave(
     assert got == [("PlayerEntered", 3), ("PlayerLeft", 3), ("PlayerEntered", 4)]
 
 
-def test_a_restarted_agent_never_reuses_a_sequence_number(zenoh_endpoint: str, tmp_path: Path) -> None:
-    deployment = fast_floor(zenoh_endpoint, str(tmp_path / "students.sqlite3"), error_rate=0.0)
+def test_a_restarted_agent_never_reuses_a_sequence_number(fast_floor: Callable[..., Deployment]) -> None:
+    deployment = fast_floor(error_rate=0.0)
     floor = find_floor(deployment)
     world = FloorWorld(floor.tiles, floor.columns)
     world.place(AMIRA, 1)
     seqs: list[int] = []
-    with open_session(deployment) as session, StudentRegistry(tmp_path / "students.sqlite3") as registry:
+    with open_session(deployment) as session:
         for _run in range(2):
-            agent = FloorAgent(deployment, floor, session, registry, world=world)
-            try:
+            scope = DeviceScope()
+            floor_world(scope, floor, world)
+            with FloorAgent(deployment, floor, scope=scope).start(session) as agent:
                 wait_for(lambda a=agent: bool(a.cycle()), what="amira entering")
                 seqs.append(agent.seq_base + 1)
-            finally:
-                agent.close()
     assert seqs[1] > seqs[0]
+
+
+def test_the_agent_says_what_it_opened_and_closes_it(fast_floor: Callable[..., Deployment], tmp_path: Path) -> None:
+    deployment = fast_floor(error_rate=0.0)
+    with open_session(deployment) as session:
+        agent = FloorAgent(deployment, find_floor(deployment)).start(session)
+        (driver,) = agent.masters.values()
+        assert isinstance(driver, SimMasterDriver)
+        pty = driver.device.path
+        description = agent.describe()
+        assert agent.token_key == "school/test/agents/floor/f1"
+        agent.close()
+    assert description == (
+        f"floor agent f1 on school/test/floor/f1 (m1: 6 tiles, sim:// on {pty}; "
+        f"students in {tmp_path / 'students.sqlite3'})"
+    )
+    assert not Path(pty).exists() and not driver.is_open
+
+
+def test_the_registry_of_a_deployment_is_in_its_folder(zenoh_endpoint: str, tmp_path: Path) -> None:
+    text = fast_floor_text(zenoh_endpoint, "x", 0.0).replace('students_db = "sqlite:///x"', "")
+    deployment = parse_deployment(text, root=str(tmp_path / "room"))
+    with open_session(deployment) as session, FloorAgent(deployment, find_floor(deployment)).start(session) as agent:
+        assert agent.registry is not None and [s.id for s in agent.registry.list()] == ["amira", "omar"]
+    assert (tmp_path / "room" / "var" / "students.sqlite3").exists()
+
+
+def test_a_floor_without_masters_and_a_sim_master_without_its_floor_are_errors(
+    fast_floor: Callable[..., Deployment],
+) -> None:
+    deployment = fast_floor()
+    floor = find_floor(deployment)
+    with pytest.raises(FloorError, match="floor 'f1' has no masters"):
+        FloorAgent(deployment, msgspec.structs.replace(floor, masters=()))
+    with pytest.raises(ReaderSpecError, match="a simulated master is opened for a floor's master"):
+        open_device("master", "sim://")

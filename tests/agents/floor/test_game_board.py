@@ -6,20 +6,20 @@ import http.client
 import importlib.util
 import json
 import threading
+from collections.abc import Callable
 from http.server import ThreadingHTTPServer
 from pathlib import Path
 from types import ModuleType
 
 import zenoh
 
-from roomsense.agents.floor.agent import FloorAgent, find_floor
-from roomsense.agents.floor.registry import StudentRegistry
+from roomsense.agents.floor.agent import find_floor
 from roomsense.agents.floor.sim import FloorWorld
-from roomsense.agents.session import open_session
+from roomsense.protocol.deployment import Deployment
 
-from .floorkit import AMIRA, OMAR, fast_floor
+from .floorkit import AMIRA, OMAR, running_floor
 
-EXAMPLE = Path(__file__).resolve().parents[2] / "examples" / "game_board.py"
+EXAMPLE = Path(__file__).resolve().parents[3] / "examples" / "game_board.py"
 
 
 def load_example() -> ModuleType:
@@ -39,14 +39,14 @@ def read_sse_until(response: http.client.HTTPResponse, wanted: str) -> dict[str,
             return json.loads(line[6:])
 
 
-def test_names_appear_on_their_tiles(zenoh_endpoint: str, zenoh_client: zenoh.Session, tmp_path: Path) -> None:
+def test_names_appear_on_their_tiles(fast_floor: Callable[..., Deployment], zenoh_client: zenoh.Session) -> None:
     game_board = load_example()
-    deployment = fast_floor(zenoh_endpoint, str(tmp_path / "students.sqlite3"), error_rate=0.0)
+    deployment = fast_floor(error_rate=0.0)
     floor = find_floor(deployment)
     world = FloorWorld(floor.tiles, floor.columns)
     world.place(AMIRA, 4)
     world.place(OMAR, 6)
-    board = game_board.Board(floor, game_board.player_names(floor, None))
+    board = game_board.Board(floor, game_board.player_names(deployment, floor, None))
     stop = threading.Event()
     server = ThreadingHTTPServer(("127.0.0.1", 0), game_board.make_handler(board, stop))
     server.daemon_threads = True
@@ -55,9 +55,7 @@ def test_names_appear_on_their_tiles(zenoh_endpoint: str, zenoh_client: zenoh.Se
         with (
             zenoh_client.declare_subscriber(deployment.keys.floor_occupancy(floor.id), board.on_occupancy),
             zenoh_client.declare_subscriber(deployment.keys.floor_events(floor.id), board.on_event),
-            open_session(deployment) as session,
-            StudentRegistry(tmp_path / "students.sqlite3") as registry,
-            FloorAgent(deployment, floor, session, registry, world=world),
+            running_floor(deployment, world),
         ):
             connection = http.client.HTTPConnection("127.0.0.1", server.server_address[1], timeout=10)
             connection.request("GET", "/events")

@@ -1,7 +1,8 @@
-"""The master driver over a real pty against the simulated master circuit."""
+"""The master driver over a real pty against the simulated master circuit, and over a TCP serial bridge."""
 
 from __future__ import annotations
 
+import threading
 from collections.abc import Iterator
 from pathlib import Path
 
@@ -9,9 +10,12 @@ import pytest
 
 from roomsense.agents.floor.errors import MasterDisconnected, MasterGarbled, MasterTimeout
 from roomsense.agents.floor.master import MasterDriver
-from roomsense.agents.floor.sim import FloorWorld, SimMaster
-from roomsense.agents.runtime.devices.errors import FrameError, ReaderTimeout
-from roomsense.protocol.floor.frame import ErrorCode, TileReading
+from roomsense.agents.floor.sim import FloorWorld, SimMaster, SimMasterDriver, floor_world
+from roomsense.agents.runtime.devices import DeviceContext, DeviceScope, open_device
+from roomsense.agents.runtime.devices.errors import FrameError, ReaderDisconnected, ReaderTimeout
+from roomsense.agents.runtime.devices.transport import TcpTransport
+from roomsense.protocol.deployment import parse_deployment
+from roomsense.protocol.floor.frame import ErrorCode, TileReading, encode_reply
 from roomsense.protocol.floor.latency import LatencyModel
 from roomsense.protocol.floor.tracker import OccupancyTracker
 
@@ -87,7 +91,10 @@ def test_garbled_frames_are_typed_counted_and_never_fatal(world: FloorWorld) -> 
 
 
 def test_a_missing_device_is_a_typed_disconnect(tmp_path: Path) -> None:
-    driver = MasterDriver(str(tmp_path / "no-such-tty"), master_id="m9")
+    with pytest.raises(MasterDisconnected, match="master m9: cannot open") as info:
+        MasterDriver(str(tmp_path / "no-such-tty"), master_id="m9")
+    assert isinstance(info.value, ReaderDisconnected)
+    driver = MasterDriver(str(tmp_path / "no-such-tty"), master_id="m9", lazy=True)
     with pytest.raises(MasterDisconnected, match="master m9: cannot open"):
         driver.open()
     assert driver.poll_safe(1) == TileReading(1, error=ErrorCode.DISCONNECTED)
@@ -135,3 +142,82 @@ def test_unplugging_the_master_is_a_typed_disconnect_and_replugging_works(world:
         driver.open()
         assert driver.poll(5).tag == OMAR
         assert driver.stats.disconnects >= 1
+
+
+FLOOR = parse_deployment("""
+site = "s"
+room = "r"
+[[floors]]
+id = "f"
+tiles = 6
+columns = 3
+w = 14
+baud = 115200
+t_reader_ms = 1.0
+timeout_ms = 400.0
+sim = { error_rate = 0.0, pc_overhead_ms = 0.0 }
+[[floors.masters]]
+id = "m1"
+spec = "sim://"
+tiles = [1, 2, 3, 4, 5, 6]
+baud = 115200
+""").floors[0]
+
+
+def test_a_master_spec_opens_the_driver_with_its_floors_line_settings(world: FloorWorld) -> None:
+    master = FLOOR.masters[0]
+    context = DeviceContext(name="m1", owner=FLOOR, config=master, scope=DeviceScope())
+    with sim(world) as device:
+        driver = open_device("master", f"master://{device.path}?baud=230400", context)
+        assert isinstance(driver, MasterDriver) and driver.is_open
+        assert (driver.master_id, driver.baud, driver.w, driver.timeout_s) == ("m1", 230400, 14, 0.4)
+        driver.close()
+        assert not driver.is_open
+
+
+def test_sim_masters_of_a_floor_share_the_world_in_their_scope(world: FloorWorld) -> None:
+    scope = DeviceScope()
+    assert floor_world(scope, FLOOR, world) is world
+    context = DeviceContext(name="m1", owner=FLOOR, config=FLOOR.masters[0], scope=scope)
+    driver = open_device("master", "sim://", context)
+    try:
+        assert isinstance(driver, SimMasterDriver) and driver.device.world is world
+        assert driver.scan([2, 5]) == [TileReading(2, tag=AMIRA), TileReading(5, tag=OMAR)]
+    finally:
+        driver.close()
+    assert not Path(driver.device.path).exists()
+
+
+class TcpMaster(threading.Thread):
+    """A master circuit behind a TCP serial bridge: every tile answers with one tag."""
+
+    def __init__(self, tag: str) -> None:
+        super().__init__(daemon=True)
+        self.tag = tag
+        self.transport = TcpTransport()
+        self.transport.open()
+        self.stopping = threading.Event()
+
+    def run(self) -> None:
+        while not self.stopping.is_set():
+            for tile in self.transport.poll(0.01):
+                self.transport.send(encode_reply(TileReading(tile, tag=self.tag)))
+
+    def close(self) -> None:
+        self.stopping.set()
+        self.join(5)
+        self.transport.close()
+
+
+def test_a_master_behind_a_tcp_serial_bridge() -> None:
+    bridge = TcpMaster(AMIRA)
+    bridge.start()
+    try:
+        driver = open_device("master", f"master:{bridge.transport.url}?baud=38400", DeviceContext(name="m2"))
+        try:
+            assert (driver.baud, driver.w) == (38400, 13)
+            assert driver.scan([3, 4]) == [TileReading(3, tag=AMIRA), TileReading(4, tag=AMIRA)]
+        finally:
+            driver.close()
+    finally:
+        bridge.close()

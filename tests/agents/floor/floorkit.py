@@ -1,17 +1,22 @@
-"""Helpers for the floor tests: a small fast floor deployment, its agent processes and collected samples."""
+"""Helpers for the floor tests: a small fast floor, its agent run on a thread, processes and collected samples."""
 
 from __future__ import annotations
 
 import signal
 import subprocess
 import threading
+from collections.abc import Iterator
+from contextlib import contextmanager
 from pathlib import Path
 from typing import Any
 
-from roomsense.agents.session import decode_sample
-from roomsense.protocol.deployment import Deployment, parse_deployment
+from roomsense.agents.floor.agent import FloorAgent, find_floor
+from roomsense.agents.floor.sim import FloorWorld, floor_world
+from roomsense.agents.runtime import decode_sample, open_session
+from roomsense.agents.runtime.devices import DeviceScope
+from roomsense.protocol.deployment import Deployment
 
-from ..support.processes import roomsense_command
+from ...support.processes import roomsense_command
 
 AMIRA, OMAR = "0A00B1C2D3", "0A00B1C2D4"
 
@@ -35,7 +40,7 @@ sim = {{ seed = 5, error_rate = {error_rate}, pc_overhead_ms = 0.0 }}
 
 [[floors.masters]]
 id = "m1"
-spec = "sim-master://"
+spec = "sim://"
 tiles = [1, 2, 3, 4, 5, 6]
 baud = 115200
 
@@ -51,12 +56,34 @@ name = "Omar"
 class = "3B"
 tags = ["{omar}"]
 """
+"""A 6-tile floor at 115200 baud with a 20 ms reader: cycles of ~15 ms, by default the paper's 11 % errors."""
 
 
-def fast_floor(endpoint: str, db: str, *, error_rate: float = 0.1108) -> Deployment:
-    """A 6-tile floor at 115200 baud with a 20 ms reader: cycles of ~15 ms, the paper's 11 % errors."""
-    text = FAST_FLOOR_TOML.format(endpoint=endpoint, db=db, error_rate=error_rate, amira=AMIRA, omar=OMAR)
-    return parse_deployment(text)
+def fast_floor_text(endpoint: str, db: str | Path, error_rate: float) -> str:
+    return FAST_FLOOR_TOML.format(endpoint=endpoint, db=db, error_rate=error_rate, amira=AMIRA, omar=OMAR)
+
+
+@contextmanager
+def running_floor(deployment: Deployment, world: FloorWorld | None = None, **options: Any) -> Iterator[FloorAgent]:
+    """The deployment's first floor agent on a session of its own, its cycle loop on a thread.
+
+    ``world`` seeds the agent's device scope: its simulated masters read that world instead
+    of one where the students walk.
+    """
+    floor = find_floor(deployment)
+    scope = DeviceScope()
+    if world is not None:
+        floor_world(scope, floor, world)
+    stop = threading.Event()
+    with open_session(deployment) as session, FloorAgent(deployment, floor, scope=scope, **options) as agent:
+        agent.start(session)
+        loop = threading.Thread(target=agent.run, args=(stop,), name="floor-test-loop", daemon=True)
+        loop.start()
+        try:
+            yield agent
+        finally:
+            stop.set()
+            loop.join(10)
 
 
 class Collector:
@@ -79,15 +106,6 @@ class Collector:
     def snapshot(self) -> list[Any]:
         with self._lock:
             return list(self.items)
-
-
-def write_fast_floor(folder: Path, endpoint: str, *, error_rate: float = 0.1108) -> Path:
-    """:func:`fast_floor` as a deployment folder on disk, for agents run as real processes."""
-    folder.mkdir(parents=True, exist_ok=True)
-    db = folder / "students.sqlite3"
-    text = FAST_FLOOR_TOML.format(endpoint=endpoint, db=db, error_rate=error_rate, amira=AMIRA, omar=OMAR)
-    (folder / "deployment.toml").write_text(text)
-    return folder
 
 
 def roomsense_process(*args: str) -> subprocess.Popen[str]:

@@ -19,18 +19,16 @@ import zenoh
 
 from roomsense.agents.cli import main
 from roomsense.agents.cli.floor import student_report
-from roomsense.agents.floor.agent import FloorAgent, find_floor
-from roomsense.agents.floor.registry import StudentRegistry
+from roomsense.agents.floor.agent import find_floor
 from roomsense.agents.floor.sim import FloorWorld
-from roomsense.agents.runtime.deployment import load_deployment
-from roomsense.agents.session import open_session
+from roomsense.agents.runtime import load_deployment
 from roomsense.kqml.client import KqmlClient
 from roomsense.kqml.errors import KqmlError
 from roomsense.protocol.messages import FloorEvent, PlayerEntered
 
-from ..conftest import free_port
-from ..support.waiting import wait_for
-from .floorkit import AMIRA, Collector, roomsense_process, stop_process, write_fast_floor
+from ...support.network import free_port
+from ...support.waiting import wait_for
+from .floorkit import AMIRA, Collector, roomsense_process, running_floor, stop_process
 
 PATH = [1, 2, 5, 6, 3]
 
@@ -101,9 +99,9 @@ def history_events(session: zenoh.Session, keys: Any, player: str) -> list[dict[
 
 
 def test_steps_reach_subscribers_history_and_kqml(
-    zenoh_endpoint: str, zenoh_client: zenoh.Session, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+    fast_floor_dir: Path, zenoh_client: zenoh.Session, tmp_path: Path, capsys: pytest.CaptureFixture[str]
 ) -> None:
-    folder = write_fast_floor(tmp_path / "deployment", zenoh_endpoint)
+    folder = fast_floor_dir
     deployment = load_deployment(folder)
     floor = find_floor(deployment)
     keys = deployment.keys
@@ -128,9 +126,7 @@ def test_steps_reach_subscribers_history_and_kqml(
         assert watcher.failure is None, repr(watcher.failure)
         with (
             zenoh_client.declare_subscriber(keys.floor_events(floor.id), events),
-            open_session(deployment) as session,
-            StudentRegistry(tmp_path / "students.sqlite3") as registry,
-            FloorAgent(deployment, floor, session, registry, world=world) as agent,
+            running_floor(deployment, world) as agent,
         ):
             for step, tile in enumerate(PATH):
                 world.place(AMIRA, tile)

@@ -9,7 +9,9 @@ import pytest
 
 from roomsense.agents.cli import main
 from roomsense.agents.floor.errors import RegistryError
-from roomsense.agents.floor.registry import StudentRegistry, db_path, student_id_for
+from roomsense.agents.floor.registry import StudentRegistry, registry_path, student_id_for
+from roomsense.protocol.deployment import Deployment, parse_deployment
+from roomsense.protocol.floor.config import FloorConfig
 
 AMIRA_LEFT, AMIRA_RIGHT, OMAR = "0A00B1C2D3", "0A00B1C2E3", "0A00B1C2D4"
 
@@ -54,12 +56,24 @@ def test_bad_entries_are_rejected_with_what_was_wrong(
         registry.add(student_id, name, tags)
 
 
-def test_ids_and_urls() -> None:
+def floor_text(students_db: str) -> str:
+    return f'site = "s"\nroom = "r"\n[[floors]]\nid = "f"\ntiles = 1\ncolumns = 1\nstudents_db = "{students_db}"\n'
+
+
+def floor_with_registry(students_db: str, root: str) -> tuple[Deployment, FloorConfig]:
+    deployment = parse_deployment(floor_text(students_db), root=root)
+    return deployment, deployment.floors[0]
+
+
+def test_ids_and_the_registry_file_relative_to_the_deployment() -> None:
     assert student_id_for("Amira S.") == "amira-s"
-    assert db_path("sqlite:///var/students.sqlite3") == Path("var/students.sqlite3")
-    assert db_path("sqlite:////abs/s.sqlite3") == Path("/abs/s.sqlite3")
-    with pytest.raises(RegistryError, match="students_db"):
-        db_path("sqlite://relative")
+    assert registry_path(*floor_with_registry("sqlite:///var/students.sqlite3", "rooms/a")) == Path(
+        "rooms/a/var/students.sqlite3"
+    )
+    assert registry_path(*floor_with_registry("students.sqlite3", "/srv/a")) == Path("/srv/a/students.sqlite3")
+    assert registry_path(*floor_with_registry("sqlite:////abs/s.sqlite3", "rooms/a")) == Path("/abs/s.sqlite3")
+    with pytest.raises(RegistryError, match="floor 'f': students_db"):
+        registry_path(*floor_with_registry("sqlite://relative", "rooms/a"))
 
 
 def test_students_commands(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
@@ -78,3 +92,16 @@ def test_students_commands(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -
     assert "no student or tag 'salma-k'" in capsys.readouterr().err
     assert main(["floor", "students", "add", "--name", "X", "--tag", "nothex", "--db", db]) == 2
     assert "not 10 hex digits" in capsys.readouterr().err
+
+
+def test_students_commands_use_the_registry_in_the_deployments_folder(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    room = tmp_path / "room"
+    room.mkdir()
+    (room / "deployment.toml").write_text(floor_text("sqlite:///var/students.sqlite3"))
+    assert main(["floor", "students", "add", "--name", "Omar", "--tag", OMAR, "-d", str(room)]) == 0
+    assert (room / "var" / "students.sqlite3").exists()
+    capsys.readouterr()
+    assert main(["floor", "students", "list", "--json", "-d", str(room)]) == 0
+    assert [s["id"] for s in json.loads(capsys.readouterr().out)] == ["omar"]

@@ -6,17 +6,14 @@ import re
 
 import pytest
 
-from roomsense.agents.location.repository import find_terminal, grid_of_terminal, load_estimator
-from roomsense.agents.location.terminal import SimulatedTerminal
-from roomsense.agents.runtime.deployment import load_deployment
 from roomsense.protocol.deployment import parse_deployment
 from roomsense.protocol.errors import ConfigError
 from roomsense.protocol.location.config import TagGridConfig
 from roomsense.protocol.location.errors import NoTagsError, RepositoryError
 from roomsense.protocol.location.estimator import LocationEstimator
 from roomsense.protocol.location.pathloss import PathLossModel
-from roomsense.protocol.location.readermodel import ReaderModel
 from roomsense.protocol.location.repository import TagRepository, grid_positions, parse_tag_csv
+from roomsense.protocol.location.validate import validate_location
 from roomsense.protocol.messages import DetectedTag, TagList
 
 GRID = TagGridConfig(id="g", length=300.0, width=200.0, spacing=100.0, origin=(10.0, 20.0), prefix="t")
@@ -100,27 +97,6 @@ def test_a_taglist_without_known_tags_is_a_clear_error() -> None:
         estimator().estimate(taglist(), "sa")
 
 
-def test_simulated_reads_of_the_deployment_grid_locate_within_a_metre() -> None:
-    deployment = load_deployment("deployments/tag-grid")
-    est = load_estimator(deployment)
-    ids, xy = est.repository.arrays("floor")
-    reader = ReaderModel(xy / 100, read_range=3.0, seed=5)
-    errors = {name: [] for name in ("sa", "wa", "ml", "nls")}
-    for i, truth in enumerate([(300.0, 200.0), (640.0, 410.0), (910.0, 555.0), (455.0, 333.0)] * 5):
-        index, rss = reader.read((truth[0] / 100, truth[1] / 100))
-        scan = TagList(
-            terminal="p",
-            seq=i,
-            time=1.0,
-            tags=tuple(DetectedTag(ids[k], float(r)) for k, r in zip(index, rss, strict=True)),
-        )
-        for name in errors:
-            fix = est.estimate(scan, name)
-            errors[name].append(((fix.x - truth[0]) ** 2 + (fix.y - truth[1]) ** 2) ** 0.5)
-    for name, values in errors.items():
-        assert sum(values) / len(values) < 100.0, name
-
-
 def test_implausible_rss_is_dropped_and_flagged() -> None:
     est = estimator().estimate(
         taglist(("t1-1", -1e300), ("t1-2", 1e9), ("t2-1", float("nan")), ("t2-2", float("inf"))), "ml"
@@ -150,19 +126,5 @@ terminals = [{terminal}]
 """
     deployment = parse_deployment(text, source="d.toml")
     with pytest.raises(ConfigError, match=re.escape(message)) as info:
-        load_estimator(deployment)
+        validate_location(deployment.tag_grids, deployment.terminals, source="d.toml")
     assert info.value.path == path
-
-
-def test_simulated_terminal_walks_inside_its_grid_at_its_speed() -> None:
-    deployment = load_deployment("deployments/tag-grid")
-    terminal = find_terminal(deployment, "phone-1")  # 60 cm/s
-    walker = SimulatedTerminal(terminal, grid_of_terminal(deployment, terminal), load_estimator(deployment).repository)
-    previous = walker.position.copy()
-    for seq in range(1, 200):
-        x, y = walker.step(0.5)
-        assert 0.0 <= x <= 1200.0 and 0.0 <= y <= 800.0
-        assert ((x - previous[0]) ** 2 + (y - previous[1]) ** 2) ** 0.5 <= 30.0 + 1e-9
-        previous = walker.position.copy()
-        scan = walker.scan(seq, 1.0)
-        assert scan.terminal == "phone-1" and all(t.tag.startswith("g") for t in scan.tags)

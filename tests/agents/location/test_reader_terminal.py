@@ -9,9 +9,11 @@ from pathlib import Path
 from roomsense.agents.location.repository import find_terminal
 from roomsense.agents.location.server import LocationServer
 from roomsense.agents.location.terminal import TerminalAgent
+from roomsense.agents.readers.rdm6300 import Rdm6300Reader
 from roomsense.agents.readers.simdevice import Rdm6300Device, SimTag
+from roomsense.agents.runtime import Item, SampleWorker, open_session
 from roomsense.agents.runtime.devices.transport import PtyTransport
-from roomsense.agents.session import SampleWorker, decode_sample, open_session
+from roomsense.protocol import codec
 from roomsense.protocol.deployment import parse_deployment
 from roomsense.protocol.messages import LocationEstimate
 
@@ -30,11 +32,12 @@ tag_grids = [{{ id = "floor", length = 1000.0, width = 1000.0, spacing = 100.0, 
 terminals = [{{ id = "handheld", algorithm = "wa", spec = "rdm6300://{device.url}", sim = {{ scan_hz = 5.0 }} }}]
 """
         deployment = parse_deployment(text, source="hw.toml", root=str(tmp_path))
+        handheld = TerminalAgent(deployment, find_terminal(deployment, "handheld"))
         got: list[LocationEstimate] = []
         arrived = threading.Event()
 
-        def keep(sample) -> None:  # type: ignore[no-untyped-def]
-            got.append(decode_sample(sample, LocationEstimate))
+        def keep(item: Item) -> None:
+            got.append(codec.decode(item.payload, LocationEstimate, codec.format_of(item.encoding)))
             arrived.set()
 
         with (
@@ -42,12 +45,16 @@ terminals = [{{ id = "handheld", algorithm = "wa", spec = "rdm6300://{device.url
             open_session(deployment) as terminal_session,
             SampleWorker(keep) as worker,
         ):
-            subscriber = server_session.declare_subscriber(deployment.keys.location("handheld", "estimate"), worker)
+            subscriber = server_session.declare_subscriber(
+                deployment.keys.location("handheld", "estimate"), worker.on_sample
+            )
             try:
                 with (
-                    LocationServer(deployment, server_session) as server,
-                    TerminalAgent(deployment, find_terminal(deployment, "handheld"), terminal_session) as terminal,
+                    LocationServer(deployment).start(server_session) as server,
+                    handheld.start(terminal_session) as terminal,
                 ):
+                    assert isinstance(terminal.device, Rdm6300Reader)
+                    assert terminal.describe().endswith(f"reading rdm6300://{device.url}")
                     time.sleep(0.3)
                     device.show(SimTag(UID), frames=200)
                     taglist = terminal.scan_once()

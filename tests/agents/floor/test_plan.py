@@ -1,4 +1,4 @@
-"""`roomsense floor plan`, the E-Playground deployment, and floor config validation."""
+"""`roomsense floor plan` and the E-Playground deployment."""
 
 from __future__ import annotations
 
@@ -8,11 +8,10 @@ from pathlib import Path
 import pytest
 
 from roomsense.agents.cli import main
-from roomsense.agents.runtime.deployment import load_deployment
-from roomsense.protocol.deployment import parse_deployment
-from roomsense.protocol.errors import ConfigError
+from roomsense.agents.runtime import load_deployment
+from roomsense.agents.runtime.devices import parse_spec
 
-ROOT = Path(__file__).resolve().parents[2]
+ROOT = Path(__file__).resolve().parents[3]
 
 
 def test_plan_json_for_the_papers_floor(capsys: pytest.CaptureFixture[str]) -> None:
@@ -52,43 +51,5 @@ def test_the_e_playground_deployment() -> None:
     assert sorted(t for m in hall.masters for t in m.tiles) == list(range(1, 49))
     assert {s.id for s in playground.students} >= {"amira", "omar"}
     assert playground.tile_centre(6) == (75.0, 75.0)
-
-
-BAD = """
-site = "s"
-room = "r"
-[[floors]]
-id = "f"
-tiles = 4
-columns = 2
-{extra}
-[[floors.masters]]
-id = "m1"
-spec = "sim-master://"
-tiles = {tiles}
-"""
-
-
-@pytest.mark.parametrize(
-    ("extra", "tiles", "path", "message"),
-    [
-        ("", "[1, 2, 5]", "$.floors[0].masters[0].tiles", "tile 5 is outside"),
-        ("", "[1, 1]", "$.floors[0].masters[0].tiles", "already polled"),
-        ("w = 12", "[1]", "$.floors[0].w", "must be >= 13"),
-        ("leave_after_cycles = 0", "[1]", "$.floors[0].leave_after_cycles", "must be >= 1"),
-        ('unknown_tags = "keep"', "[1]", "$.floors[0].unknown_tags", "'track' or 'ignore'"),
-        ("sim = { error_rate = 1.5 }", "[1]", "$.floors[0].sim.error_rate", "probability"),
-        ("bogus = 1", "[1]", "$.floors[0]", "bogus"),
-    ],
-)
-def test_bad_floor_config_names_the_field(extra: str, tiles: str, path: str, message: str) -> None:
-    with pytest.raises(ConfigError, match=message) as info:
-        parse_deployment(BAD.format(extra=extra, tiles=tiles), source="x.toml")
-    assert info.value.path == path
-
-
-def test_bad_student_tag_names_the_student() -> None:
-    text = BAD.format(extra="", tiles="[1]") + '[[floors.students]]\nid = "a"\nname = "A"\ntags = ["xyz"]\n'
-    with pytest.raises(ConfigError, match="not 10 hex digits") as info:
-        parse_deployment(text)
-    assert info.value.path == "$.floors[0].students[0].tags"
+    for master in (*playground.masters, *hall.masters):
+        assert parse_spec(master.spec, "master").driver == "sim"
