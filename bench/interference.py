@@ -1,6 +1,7 @@
 """Benchmark of the interference simulator and the positioning algorithms (run by hand, not by pytest).
 
     .venv/bin/python bench/interference.py [--repeats 5]
+    .venv/bin/python bench/interference.py --quick     # 20 runs per point, 100 terminals, one repeat
 
 1. One figure (3b: 5 points x 1,000 runs x SA/WA/ML) end to end, median of the repeats (budget 10 s).
 2. Per-algorithm cost on identical detections (1,000 single-user runs, delta = 1 m, Rmax = 5 m):
@@ -44,16 +45,16 @@ def median_time(fn: Callable[[], object], repeats: int) -> float:
     return statistics.median(times)
 
 
-def bench_figure(repeats: int) -> None:
+def bench_figure(repeats: int, runs: int) -> None:
     fig = figure("3b")
-    seconds = median_time(lambda: run_figure(fig, runs=1000, seed=0), repeats)
+    seconds = median_time(lambda: run_figure(fig, runs=runs, seed=0), repeats)
     verdict = "within" if seconds <= 10.0 else "OVER"
-    print(f"fig. 3b, 5 points x 1000 runs x 3 algorithms: median {seconds:.2f} s ({verdict} the 10 s budget)")
+    print(f"fig. 3b, 5 points x {runs} runs x 3 algorithms: median {seconds:.2f} s ({verdict} the 10 s budget)")
 
 
-def bench_algorithms(repeats: int) -> None:
+def bench_algorithms(repeats: int, terminals: int) -> None:
     params = SimParams(spacing=1.0, read_range=5.0)
-    det = detect(params, 1000, np.random.default_rng(0))
+    det = detect(params, terminals, np.random.default_rng(0))
     wa = weighted_average_batch(det.positions, det.rss, det.mask)  # NLS starts from WA; its cost is not counted
     cases: dict[str, Callable[[], object]] = {
         "SA": lambda: simple_average_batch(det.positions, det.mask),
@@ -66,7 +67,8 @@ def bench_algorithms(repeats: int) -> None:
     n = det.mask.sum(axis=1)
     base_time = None
     base_flops = float(flops("sa", n).mean())
-    print(f"\nalgorithms on identical detections: 1000 terminals, {n.mean():.1f} tags each (delta 1 m, Rmax 5 m)")
+    setting = f"{terminals} terminals, {n.mean():.1f} tags each (delta 1 m, Rmax 5 m)"
+    print(f"\nalgorithms on identical detections: {setting}")
     print(f"{'':>4} {'batch ms':>9} {'us/estimate':>12} {'time ratio':>11} {'flops':>8} {'flop ratio':>11}")
     for name, fn in cases.items():
         seconds = median_time(fn, repeats * 4)
@@ -78,14 +80,14 @@ def bench_algorithms(repeats: int) -> None:
         )
 
 
-def bench_server_estimate(repeats: int) -> None:
+def bench_server_estimate(repeats: int, taglists: int) -> None:
     grid = TagGridConfig(id="g", length=1200.0, width=800.0, spacing=100.0, prefix="g")
     estimator = LocationEstimator(TagRepository.from_grids([(grid, None)]), PathLossModel())
     model = PathLossModel()
     rng = np.random.default_rng(1)
     ids, xy = estimator.repository.arrays()
     lists = []
-    for seq in range(200):
+    for seq in range(taglists):
         truth = rng.uniform((200, 200), (1000, 600))
         d = np.hypot(*(xy - truth).T) / 100
         near = np.flatnonzero(d <= 3.0)
@@ -108,22 +110,26 @@ def bench_server_estimate(repeats: int) -> None:
         print(f"  {name:>3}: {seconds * 1e6:7.1f} us per estimate (x{seconds / base:.2f} of sa)")
 
 
-def bench_multi_user(repeats: int) -> None:
+def bench_multi_user(repeats: int, runs: int) -> None:
     print()
     for figure_id, what in (("9a", "6 points (1-50 users)"), ("10a", "5 points (40 users, Rmax 3-5 m)")):
         fig = figure(figure_id)
-        seconds = median_time(lambda fig=fig: run_figure(fig, runs=1000, seed=0), max(1, repeats // 2))
-        print(f"fig. {figure_id}, {what} x 1000 runs x 3 algorithms: median {seconds:.2f} s")
+        seconds = median_time(lambda fig=fig: run_figure(fig, runs=runs, seed=0), max(1, repeats // 2))
+        print(f"fig. {figure_id}, {what} x {runs} runs x 3 algorithms: median {seconds:.2f} s")
 
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--repeats", type=int, default=5)
+    parser.add_argument("--quick", action="store_true", help="20 runs per point, 100 terminals, 20 tag lists, 1 repeat")
     args = parser.parse_args()
-    bench_figure(args.repeats)
-    bench_algorithms(args.repeats)
-    bench_server_estimate(args.repeats)
-    bench_multi_user(args.repeats)
+    runs, terminals, taglists = (20, 100, 20) if args.quick else (1000, 1000, 200)
+    if args.quick:
+        args.repeats = 1
+    bench_figure(args.repeats, runs)
+    bench_algorithms(args.repeats, terminals)
+    bench_server_estimate(args.repeats, taglists)
+    bench_multi_user(args.repeats, runs)
 
 
 if __name__ == "__main__":

@@ -2,6 +2,7 @@
 
     .venv/bin/python bench/pipeline.py                      # 1, 10, 100, 1000 objects at 10 Hz
     .venv/bin/python bench/pipeline.py --objects 100 --seconds 10
+    .venv/bin/python bench/pipeline.py --quick              # 1 and 10 objects, short runs (seconds)
 
 Everything runs on loopback in separate processes: a Zenoh router (this process), publisher
 processes each running many simulated objects (every object has its own SimulatedObject,
@@ -65,8 +66,7 @@ def bench_objects(deployment, worker: int, count: int):  # type: ignore[no-untyp
 def publisher(worker: int, count: int, hz: float, seconds: float, endpoint: str, start, ready, results) -> None:  # type: ignore[no-untyped-def]
     from roomsense.agents.object.agent import ObjectAgent
     from roomsense.agents.object.estimation import make_estimator
-    from roomsense.agents.runtime.deployment import load_deployment
-    from roomsense.agents.session import open_session, stamp
+    from roomsense.agents.runtime import load_deployment, open_session, stamp
     from roomsense.agents.sim.motion import SimulatedObject
     from roomsense.protocol.messages import Scan
 
@@ -77,7 +77,7 @@ def publisher(worker: int, count: int, hz: float, seconds: float, endpoint: str,
         agents = []
         for obj in objects:
             estimator = make_estimator(deployment, obj, "rigid")
-            agent = ObjectAgent(session, deployment.keys, obj, deployment.agent, estimator, keepalive_s=0.0)
+            agent = ObjectAgent(deployment, obj, estimator, keepalive_s=0.0).start(session)
             agents.append((agent, SimulatedObject(deployment, obj)))
         gc.collect()
         gc.freeze()  # the agents' long-lived state is never scanned again: no full collections mid-run
@@ -109,8 +109,8 @@ def publisher(worker: int, count: int, hz: float, seconds: float, endpoint: str,
     results.put(("publisher", worker, scans, cpu))
 
 
-def subscriber(groups: list[str], endpoint: str, prefix: str, stop, ready, results) -> None:  # type: ignore[no-untyped-def]
-    from roomsense.agents.session import open_session
+def subscriber(groups: list[str], endpoint: str, prefix: str, warmup_s: float, stop, ready, results) -> None:  # type: ignore[no-untyped-def]
+    from roomsense.agents.runtime import open_session
 
     # Floats and bytes are not tracked by the garbage collector, so the growing lists cost no GC pauses.
     arrivals: list[float] = []
@@ -133,7 +133,7 @@ def subscriber(groups: list[str], endpoint: str, prefix: str, stop, ready, resul
     latencies = [
         arrival - decoder.decode(payload).time
         for arrival, payload in zip(arrivals, payloads, strict=True)
-        if arrival - first >= WARMUP_S
+        if arrival - first >= warmup_s
     ]
     results.put(("subscriber", groups, len(arrivals), np.array(latencies, dtype=np.float64)))
 
@@ -146,8 +146,10 @@ def free_port() -> int:
         return sock.getsockname()[1]
 
 
-def run(count: int, workers: int, hz: float, seconds: float, subscriber_count: int) -> dict[str, float]:
-    from roomsense.agents.router import open_router
+def run(
+    count: int, workers: int, hz: float, seconds: float, subscriber_count: int, warmup_s: float = WARMUP_S
+) -> dict[str, float]:
+    from roomsense.agents.runtime import open_router
 
     ctx = mp.get_context("spawn")
     endpoint = f"tcp/127.0.0.1:{free_port()}"
@@ -162,7 +164,8 @@ def run(count: int, workers: int, hz: float, seconds: float, subscriber_count: i
         groups = [f"w{w:02d}" for w in range(len(per_worker))]
         shares = [groups[k::subscriber_count] for k in range(min(subscriber_count, len(groups)))]
         subscribers = [
-            ctx.Process(target=subscriber, args=(share, endpoint, prefix, stop, ready, results)) for share in shares
+            ctx.Process(target=subscriber, args=(share, endpoint, prefix, warmup_s, stop, ready, results))
+            for share in shares
         ]
         publishers = [
             ctx.Process(target=publisher, args=(w, n, hz, seconds, endpoint, start, ready, results))
@@ -212,7 +215,12 @@ def main() -> int:
     parser.add_argument("--per-worker", type=int, default=500, help="objects per publisher process (default 500)")
     parser.add_argument("--subscribers", type=int, default=1, help="subscriber processes (default 1)")
     parser.add_argument("--repeat", type=int, default=1, help="runs per count; medians of the runs are shown")
+    parser.add_argument("--quick", action="store_true", help="1 and 10 objects, 1.5 s runs, 0.5 s warm-up")
     args = parser.parse_args()
+    warmup_s, min_samples = WARMUP_S, MIN_SAMPLES
+    if args.quick:
+        args.objects, args.seconds, args.repeat = "1,10", 1.5, 1
+        warmup_s, min_samples = 0.5, 0
     counts = [int(c) for c in args.objects.split(",")]
     print(f"# pipeline: scan -> pose sample at a subscriber, {args.hz:g} Hz per object, {args.seconds:g} s per run")
     print(f"# {os.cpu_count()} CPUs, load average {os.getloadavg()[0]:.2f}, python {sys.version.split()[0]}")
@@ -223,8 +231,8 @@ def main() -> int:
     for count in counts:
         workers = max(1, -(-count // args.per_worker))
         # small counts run longer so that their p99 rests on a few hundred samples
-        seconds = max(args.seconds, min(MAX_BASELINE_S, MIN_SAMPLES / (count * args.hz) + WARMUP_S))
-        runs = [run(count, workers, args.hz, seconds, args.subscribers) for _ in range(args.repeat)]
+        seconds = max(args.seconds, min(MAX_BASELINE_S, min_samples / (count * args.hz) + warmup_s))
+        runs = [run(count, workers, args.hz, seconds, args.subscribers, warmup_s) for _ in range(args.repeat)]
         row = {key: statistics.median(r[key] for r in runs) for key in runs[0]}
         if baseline is None:
             baseline = row

@@ -7,6 +7,7 @@ Batch: ``estimate_batch()`` on arrays of simulated scans, median of several runs
 as poses per second. The machine is shared: read medians and ratios.
 
     .venv/bin/python bench/pose.py [--scans 5000] [--batch 1000000] [--runs 5]
+    .venv/bin/python bench/pose.py --quick      # 300 scans, batches of 20000, 2 runs
 """
 
 from __future__ import annotations
@@ -18,7 +19,7 @@ from pathlib import Path
 
 import numpy as np
 
-from roomsense.agents.runtime.deployment import load_deployment
+from roomsense.agents.runtime import load_deployment
 from roomsense.agents.sim.carpet import CarpetPhysics, ReadPhysics, random_poses, simulate_scans
 from roomsense.protocol.estimators import estimate, estimate_batch, layout_of
 from roomsense.protocol.messages import TagRead
@@ -34,7 +35,10 @@ def main() -> None:
     parser.add_argument("--batch", type=int, default=1_000_000, help="scans per batch run (default 1000000)")
     parser.add_argument("--runs", type=int, default=5, help="batch runs per estimator (default 5)")
     parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--quick", action="store_true", help="300 scans, batches of 20000, 2 runs")
     args = parser.parse_args()
+    if args.quick:
+        args.scans, args.batch, args.runs = 300, 20_000, 2
 
     deployment = load_deployment(ROOT / "deployments" / "smart-room")
     carpet = deployment.carpet()

@@ -12,6 +12,7 @@
 Medians of repeated runs are printed with ratios measured side by side in the same run.
 
     .venv/bin/python bench/readers.py [--scans 300]
+    .venv/bin/python bench/readers.py --quick     # 2000-frame streams, 20 scans per driver
 """
 
 from __future__ import annotations
@@ -60,7 +61,7 @@ def parse_rates(make_parser, streams: list[bytes], repeats: int = 9) -> list[flo
     return [statistics.median(r) for r in rates]
 
 
-def bench_parsers() -> None:
+def bench_parsers(frames: int = 20_000, repeats: int = 9) -> None:
     from roomsense.protocol.frames.feig import FeigFrameParser
     from roomsense.protocol.frames.rdm6300 import Rdm6300Parser
 
@@ -69,7 +70,7 @@ def bench_parsers() -> None:
         ("rdm6300", Rdm6300Parser, rdm_stream),
         ("feig (addr+cmd filter)", lambda: FeigFrameParser(command=0xB0, min_length=6), feig_stream),
     ):
-        clean, faulty = parse_rates(make, [stream(20_000), stream(20_000, fault_every=10)])
+        clean, faulty = parse_rates(make, [stream(frames), stream(frames, fault_every=10)], repeats)
         print(f"{name:<26} {clean:>14,.0f}   {faulty:>16,.0f}   {faulty / clean:>15.2f}")
 
 
@@ -111,9 +112,9 @@ def scan_latencies(spec: str, scans: int, *, buffered: bool) -> tuple[float, flo
     ``buffered``: wait 15 ms before each timed scan so a push reader's frames are already in the port
     (the scan then costs draining and parsing, not waiting for the device's next frame).
     """
-    from roomsense.agents.readers import open_reader
+    from roomsense.agents.runtime.devices import DeviceContext, open_reader
 
-    with open_reader(spec, reader_id="B1") as reader:
+    with open_reader(spec, DeviceContext(name="B1")) as reader:
         for _ in range(10):
             reader.scan(0.5)
         times = []
@@ -171,12 +172,12 @@ def bench_scans(scans: int) -> None:
 
 def bench_deadline(scans: int) -> None:
     """How close an empty scan ends to its timeout (the object agent's cycle waits exactly that long)."""
-    from roomsense.agents.readers import open_reader
+    from roomsense.agents.runtime.devices import DeviceContext, open_reader
 
     print()
     print("empty scan (no tag)             timeout ms   median ms   max ms   median / timeout")
     for timeout in (0.005, 0.02, 0.05):
-        with open_reader("rdm6300:loop://", reader_id="B1") as reader:
+        with open_reader("rdm6300:loop://", DeviceContext(name="B1")) as reader:
             times = []
             for _ in range(scans // 5):
                 start = time.perf_counter()
@@ -192,8 +193,11 @@ def bench_deadline(scans: int) -> None:
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--scans", type=int, default=300, help="scans per driver and transport")
+    parser.add_argument("--quick", action="store_true", help="2000-frame streams parsed 3 times, 20 scans")
     args = parser.parse_args()
-    bench_parsers()
+    if args.quick:
+        args.scans = 20
+    bench_parsers(*((2000, 3) if args.quick else ()))
     bench_scans(args.scans)
     bench_deadline(args.scans)
 

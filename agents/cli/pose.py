@@ -7,8 +7,7 @@ import re
 
 import msgspec
 
-from roomsense.agents.errors import UsageError
-from roomsense.agents.runtime.deployment import load_deployment, read_tag_map
+from roomsense.agents.runtime import UsageError, load_deployment, read_tag_map
 from roomsense.protocol.estimators import ESTIMATORS, NoFix, solve
 from roomsense.protocol.messages import CarpetCell, Pose, TagRead
 
@@ -31,7 +30,8 @@ def parse_read(item: str) -> TagRead:
     match = _CELL.match(value)
     if match is None:
         raise UsageError(f"read {item!r}: {value!r} is not four integers m,n,x,y")
-    return TagRead(reader=reader, time=0.0, cell=CarpetCell(*(int(v) for v in match.groups())))
+    m, n, x, y = (int(v) for v in match.groups())
+    return TagRead(reader=reader, time=0.0, cell=CarpetCell(m, n, x, y))
 
 
 def _configure(parser: argparse.ArgumentParser) -> None:

@@ -18,8 +18,10 @@ from typing import Any
 
 import msgspec
 
-from roomsense.agents.errors import UsageError
-from roomsense.agents.readers import (
+from roomsense.agents.readers.simdevice import FAULTS, FaultPlan, FeigDevice, Rdm6300Device, Script, SimDevice, SimTag
+from roomsense.agents.runtime import UsageError, load_deployment, read_tag_map, stop_on_signals
+from roomsense.agents.runtime.devices import (
+    DeviceContext,
     ReaderDisconnected,
     ReaderDriver,
     ReaderTimeout,
@@ -27,10 +29,8 @@ from roomsense.agents.readers import (
     known_drivers,
     open_reader,
 )
-from roomsense.agents.readers.simdevice import FAULTS, FaultPlan, FeigDevice, Rdm6300Device, Script, SimDevice, SimTag
-from roomsense.agents.runtime.deployment import load_deployment, read_tag_map
+from roomsense.agents.runtime.devices.registry import COMMON_OPTIONS
 from roomsense.agents.runtime.devices.transport import PtyTransport, TcpTransport, Transport
-from roomsense.agents.session import stop_on_signals
 from roomsense.protocol.messages import CarpetCell, TagRead
 
 from .command import Command
@@ -38,7 +38,7 @@ from .command import Command
 _ABOUT: Mapping[str, tuple[str, str]] = {
     "rdm6300": ("RDM6300 / EM4100 125 kHz reader, 9600 baud 8N1, pushes frames", "rdm6300:///dev/ttyUSB0"),
     "feig": ("FEIG ISO 15693 reader, 38400 baud 8E1, polled; cells from tag memory", "feig:///dev/ttyUSB1?address=255"),
-    "sim": ("in-process simulated reader fed by the carpet simulator (not scannable here)", "sim://"),
+    "sim": ("a simulated object's reader on the carpet, read by its object agent (not scannable here)", "sim://"),
 }
 """Each built-in driver's one-line description and an example spec."""
 
@@ -115,17 +115,18 @@ def _configure_list(parser: argparse.ArgumentParser) -> None:
 
 
 def _describe(name: str) -> tuple[str, str, list[str]]:
-    cls = driver_class(name)
-    about, example = _ABOUT.get(name, ("", f"{name}:///dev/ttyUSB0"))
+    cls = driver_class("reader", name)
+    needs_port = getattr(cls, "needs_port", True)
+    about, example = _ABOUT.get(name, ("", f"{name}:///dev/ttyUSB0" if needs_port else f"{name}://"))
     if not about:
         doc = (cls.__doc__ or sys.modules[cls.__module__].__doc__ or "").strip()
         about = doc.splitlines()[0] if doc else cls.__name__
-    options = ["baud", "lazy", *cls.option_types] if name != "sim" else []
+    options = [*COMMON_OPTIONS, *getattr(cls, "option_types", {})] if needs_port else []
     return about, example, options
 
 
 def _run_list(args: argparse.Namespace) -> int:
-    for name in known_drivers():
+    for name in known_drivers("reader"):
         about, example, options = _describe(name)
         if args.json:
             _json_line({"driver": name, "description": about, "spec": example, "options": options})
@@ -156,7 +157,7 @@ def _run_scan(args: argparse.Namespace) -> int:
         tag_map = read_tag_map(deployment)
         carpet = deployment.carpets[0].id if deployment.carpets else ""
     stop = threading.Event()
-    with open_reader(args.spec, reader_id=args.reader_id, tag_map=tag_map, carpet=carpet) as reader:
+    with open_reader(args.spec, DeviceContext(name=args.reader_id, tag_map=tag_map, carpet=carpet)) as reader:
         if not args.json:
             mapped = f"{len(tag_map)} UID{'' if len(tag_map) == 1 else 's'} mapped"
             _emit(f"scanning {args.spec} as {args.reader_id} ({mapped}); Ctrl-C stops")
@@ -273,7 +274,8 @@ def parse_tag(item: str, device: str) -> SimTag:
         raise UsageError(
             f"--tag {item!r}: EM4100 tags hold no cell; give the UID alone and map it in the deployment's [[tags]]"
         )
-    return SimTag(uid.upper(), CarpetCell(*(int(v) for v in cell)))
+    m, n, x, y = (int(v) for v in cell)
+    return SimTag(uid.upper(), CarpetCell(m, n, x, y))
 
 
 def _fault_plan(rate: float, kinds: list[str] | None, seed: int) -> FaultPlan:

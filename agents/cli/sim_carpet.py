@@ -8,8 +8,7 @@ from typing import Any
 import msgspec
 import numpy as np
 
-from roomsense.agents.errors import UsageError
-from roomsense.agents.runtime.deployment import load_deployment
+from roomsense.agents.runtime import UsageError, load_deployment
 from roomsense.agents.sim.carpet import ReadPhysics, random_sweep, replay
 from roomsense.agents.sim.motion import TEST1, TEST2
 

@@ -1,6 +1,7 @@
 """The object agent: one mobile object computes its own pose and context events and publishes them.
 
-:class:`~.agent.ObjectAgent` is the per-scan core (pose, events, sequence
-numbers, state queryable); :mod:`.runner` drives it from the object's readers
-at the deployment's ``scan_hz``.
+:class:`~.agent.ObjectAgent` is the agent (pose, events, sequence numbers, state
+queryable, the scan loop over its :class:`~.pool.ReaderPool`);
+:func:`~.build.build_object_agent` makes one from the deployment with its readers
+opened, its estimator and its KQML reporter.
 """

@@ -1,8 +1,12 @@
-"""The object agent's core: one scan in, poses and context events out.
+"""The object agent: one scan in, poses and context events out.
 
 Everything here is per object and constant-time per scan: the agent
 estimates its own pose, decides its own events and publishes them; nothing
 central sits in this path.
+
+Scans come from the object's readers (a :class:`~.pool.ReaderPool`: then
+:meth:`ObjectAgent.run` polls them at the deployment's ``scan_hz``) or from
+whoever owns the agent, through :meth:`ObjectAgent.process`.
 
 Sequence numbers: one counter per object, shared by poses and events, so a
 consumer sees a gap as a lost message. It starts at the agent's start time in
@@ -23,20 +27,20 @@ import logging
 import math
 import threading
 import time
-from collections.abc import Callable
-from typing import Any
+from collections.abc import Callable, Sequence
+from typing import Any, ClassVar, Self, cast, get_args
 
 import msgspec
 import zenoh
 
-from roomsense.agents.errors import AgentError
-from roomsense.agents.session import declare_token, parse_selector_params, put_message, reply_error, reply_json, stamp
-from roomsense.protocol.deployment import ObjectAgentConfig, ObjectConfig
-from roomsense.protocol.keys import Keys
+from roomsense.agents.runtime import Agent, Bus, Request, put_message, reply_json
+from roomsense.protocol import codec
+from roomsense.protocol.deployment import Deployment, ObjectAgentConfig, ObjectConfig
 from roomsense.protocol.messages import Pose, ReaderDown, ReaderUp, Scan
 
 from .detector import EventDetector, turn_between
-from .pool import ReaderChange
+from .errors import ObjectAgentError, StateQueryRefused
+from .pool import ReaderChange, ReaderPool
 from .ring import StateRing
 
 log = logging.getLogger(__name__)
@@ -44,9 +48,8 @@ log = logging.getLogger(__name__)
 Estimator = Callable[[Scan], Pose | None]
 Reporter = Callable[[Any], None]
 
-
-class ObjectAgentError(AgentError):
-    """The object agent cannot run (bad reader spec, estimator, configuration)."""
+SCAN_BUDGET = 0.8
+"""Share of the scan period a cycle waits for its readers; the rest is for estimating and publishing."""
 
 
 def seq_base_now() -> int:
@@ -54,17 +57,24 @@ def seq_base_now() -> int:
     return int(time.time() * 1000)
 
 
-class ObjectAgent:
-    """Publishes one object's poses and events and serves its state queryable."""
+class ObjectAgent(Agent):
+    """Publishes one object's poses and events and serves its state queryable.
+
+    ``readers`` (opened, or ``None`` when the owner calls :meth:`process`) and
+    ``reporter`` (if it has a ``close()``) belong to the agent from then on: it
+    closes them at its end.
+    """
+
+    kind: ClassVar[str] = "object"
 
     def __init__(
         self,
-        session: zenoh.Session,
-        keys: Keys,
+        deployment: Deployment,
         obj: ObjectConfig,
-        settings: ObjectAgentConfig,
         estimator: Estimator,
         *,
+        settings: ObjectAgentConfig | None = None,
+        readers: ReaderPool | None = None,
         keepalive_s: float = 1.0,
         pose_epsilon_cm: float = 0.5,
         pose_epsilon_deg: float = 0.5,
@@ -74,16 +84,23 @@ class ObjectAgent:
         liveliness: bool = True,
         queryable: bool = True,
     ) -> None:
-        self.session = session
-        self.keys = keys
+        super().__init__(deployment, obj.id)
+        settings = deployment.agent if settings is None else settings
+        if readers is not None and settings.scan_hz <= 0:
+            raise ObjectAgentError(f"agent.scan_hz must be > 0, got {settings.scan_hz}")
+        if fmt not in get_args(codec.Format):
+            raise ObjectAgentError(f"payload format {fmt!r} is not one of {', '.join(get_args(codec.Format))}")
         self.object_id = obj.id
         self.obj = obj
         self.settings = settings
         self.estimator = estimator
+        self.readers = readers
         self.keepalive_s = keepalive_s
         self.pose_epsilon_cm = pose_epsilon_cm
         self.pose_epsilon_deg = pose_epsilon_deg
-        self.fmt = fmt
+        self.fmt = cast(codec.Format, fmt)
+        self.liveliness = liveliness
+        self.queryable = queryable
         self.detector = EventDetector(
             moved_cm=settings.moved_cm,
             moved_deg=settings.moved_deg,
@@ -99,18 +116,59 @@ class ObjectAgent:
         self.published_events = 0
         self.estimator_errors = 0
         self.bad_queries = 0
-        self._lock = threading.Lock()
-        self._pose_publisher = session.declare_publisher(
-            keys.object_pose(obj.id), congestion_control=zenoh.CongestionControl.BLOCK, express=True
-        )
-        self._event_publisher = session.declare_publisher(
-            keys.object_events(obj.id), congestion_control=zenoh.CongestionControl.BLOCK, express=True
-        )
-        self._state_key = keys.object_state(obj.id)
-        self._queryable = session.declare_queryable(self._state_key, self._on_query) if queryable else None
-        self._token = declare_token(session, keys.agent("object", obj.id)) if liveliness else None
-        self._reporter = reporter
         self.report_errors = 0
+        self.reporter = reporter
+        self._state_key = self.keys.object_state(obj.id)
+        self._pose_publisher: zenoh.Publisher | None = None
+        self._event_publisher: zenoh.Publisher | None = None
+        self._lock = threading.Lock()
+
+    # ------------------------------------------------------------ the agent's hooks
+
+    def start(self, session: zenoh.Session, *, token: bool | None = None) -> Self:
+        """Declare on ``session``; the liveliness token unless the agent was made with ``liveliness=False``."""
+        return super().start(session, token=self.liveliness if token is None else token)
+
+    def declare(self, bus: Bus) -> None:
+        block = zenoh.CongestionControl.BLOCK
+        self._pose_publisher = bus.publisher(
+            self.keys.object_pose(self.object_id), congestion_control=block, express=True
+        )
+        self._event_publisher = bus.publisher(
+            self.keys.object_events(self.object_id), congestion_control=block, express=True
+        )
+        if self.queryable:
+            # A ring snapshot is cheap and every object has a queryable: answered on Zenoh's thread, no worker each.
+            bus.serve(self._state_key, self._answer_state, inline=True)
+
+    def run(self, stop: threading.Event) -> None:
+        """With readers: scan them at ``scan_hz`` until ``stop``; without, wait (scans come from :meth:`process`)."""
+        if self.readers is None:
+            stop.wait()
+            return
+        period = 1.0 / self.settings.scan_hz
+        next_at = time.monotonic()
+        while not stop.is_set():
+            self.scan_once(self.readers, period * SCAN_BUDGET)
+            next_at += period
+            delay = next_at - time.monotonic()
+            if delay < -period:
+                next_at = time.monotonic()
+            elif delay > 0 and stop.wait(delay):
+                return
+
+    def stop(self) -> None:
+        if self.readers is not None:
+            self.readers.close()
+        close = getattr(self.reporter, "close", None)
+        if callable(close):
+            close()
+
+    def describe(self) -> str:
+        text = f"object agent {self.object_id} on {self.keys.prefix}"
+        if self.readers is not None:
+            text += f", readers {self.readers.describe()}"
+        return text
 
     # ------------------------------------------------------------ sequence and publishing
 
@@ -127,15 +185,20 @@ class ObjectAgent:
         self._scan_seq += 1
         return self._scan_seq
 
+    def _publisher(self, publisher: zenoh.Publisher | None) -> zenoh.Publisher:
+        if publisher is None:
+            raise ObjectAgentError(f"object agent {self.object_id} is not started (call start(session) first)")
+        return publisher
+
     def _publish_event(self, cls: type, **fields: Any) -> Any:
-        unix, hlc, timestamp = stamp(self.session)
+        unix, hlc, timestamp = self.bus.stamp()
         event = cls(object=self.object_id, seq=self._next_seq(), time=unix, hlc=hlc, **fields)
-        put_message(self._event_publisher, "", event, fmt=self.fmt, timestamp=timestamp)  # type: ignore[arg-type]
+        put_message(self._publisher(self._event_publisher), "", event, fmt=self.fmt, timestamp=timestamp)
         self.ring.append(event)
         self.published_events += 1
-        if self._reporter is not None:
+        if self.reporter is not None:
             try:
-                self._reporter(event)
+                self.reporter(event)
             except Exception as exc:
                 self.report_errors += 1
                 log.warning("%s: cannot report event %d: %s", self.object_id, event.seq, exc)
@@ -152,12 +215,29 @@ class ObjectAgent:
 
     # ------------------------------------------------------------ one cycle
 
+    def scan_once(self, readers: ReaderPool, budget_s: float) -> list[Any]:
+        """One cycle of the scan loop: read every working reader within ``budget_s``, then :meth:`process`."""
+        unix, _hlc, timestamp = self.bus.stamp()
+        result = readers.cycle(budget_s)
+        scan = Scan(
+            object=self.object_id,
+            seq=self.next_scan_seq(),
+            time=unix,
+            reads=tuple(result.reads),
+            failed=tuple(result.failed),
+        )
+        try:
+            return self.process(scan, timestamp, changes=result.changes, readers_up=result.readers_up)
+        except Exception:
+            log.exception("%s: scan %d failed", self.object_id, scan.seq)
+            return []
+
     def process(
         self,
         scan: Scan,
         timestamp: zenoh.Timestamp,
         *,
-        changes: list[ReaderChange] | tuple[ReaderChange, ...] = (),
+        changes: Sequence[ReaderChange] = (),
         readers_up: int = 1,
     ) -> list[Any]:
         """Handle one scan: its pose, then reader changes, then context events. Returns what was published."""
@@ -169,7 +249,7 @@ class ObjectAgent:
                 pose = msgspec.structs.replace(pose, object=self.object_id, seq=0, time=scan.time, hlc=str(timestamp))
                 if self._pose_changed(pose, now):
                     pose = msgspec.structs.replace(pose, seq=self._next_seq())
-                    put_message(self._pose_publisher, "", pose, fmt=self.fmt, timestamp=timestamp)  # type: ignore[arg-type]
+                    put_message(self._publisher(self._pose_publisher), "", pose, fmt=self.fmt, timestamp=timestamp)
                     self.ring.append(pose)
                     self._last_published = pose
                     self._last_published_at = now
@@ -215,39 +295,19 @@ class ObjectAgent:
             try:
                 since = int(since_text)
             except ValueError:
-                raise ObjectAgentError(f"parameter since={since_text!r} is not an integer sequence number") from None
+                raise StateQueryRefused(f"parameter since={since_text!r} is not an integer sequence number") from None
         kind = params.get("kind", "all" if since is not None else "events")
         if kind not in ("events", "all"):
-            raise ObjectAgentError(f"parameter kind={kind!r} must be 'events' or 'all'")
+            raise StateQueryRefused(f"parameter kind={kind!r} must be 'events' or 'all'")
         snapshot = self.ring.snapshot(since, events_only=kind == "events")
         return {"object": self.object_id, **snapshot}
 
-    def _on_query(self, query: zenoh.Query) -> None:
-        # ``with`` finalizes the query on exit, whatever else still refers to it.
-        with query:
-            selector = str(query.selector)
-            try:
-                body = self.state(parse_selector_params(query))
-            except ObjectAgentError as exc:
-                self.bad_queries += 1
-                log.warning("%s: bad state query %s: %s", self.object_id, selector, exc)
-                reply_error(query, str(exc))
-                return
-            reply_json(query, self._state_key, body)
-
-    # ------------------------------------------------------------ lifetime
-
-    def close(self) -> None:
-        for entity in (self._token, self._queryable, self._pose_publisher, self._event_publisher):
-            if entity is None:
-                continue
-            try:
-                entity.undeclare()
-            except Exception as exc:
-                log.debug("%s: undeclare: %s", self.object_id, exc)
-
-    def __enter__(self) -> ObjectAgent:
-        return self
-
-    def __exit__(self, *_exc: object) -> None:
-        self.close()
+    def _answer_state(self, request: Request) -> None:
+        # Replies name the object's own key, also to ``objects/*/state``: the asker learns whose state it is.
+        try:
+            body = self.state(request.params)
+        except StateQueryRefused as exc:
+            self.bad_queries += 1
+            log.warning("%s: bad state query %s: %s", self.object_id, request.query.selector, exc)
+            raise
+        reply_json(request.query, self._state_key, body)

@@ -2,12 +2,13 @@
 
 from __future__ import annotations
 
-from roomsense.agents.runtime.deployment import read_tag_map
+from roomsense.agents.runtime import read_tag_map
 from roomsense.protocol.deployment import Deployment, ObjectConfig
 from roomsense.protocol.estimators import ESTIMATORS, estimate
 from roomsense.protocol.messages import Pose, Scan
 
-from .agent import Estimator, ObjectAgentError
+from .agent import Estimator
+from .errors import ObjectAgentError
 
 
 def make_estimator(deployment: Deployment, obj: ObjectConfig, name: str) -> Estimator:

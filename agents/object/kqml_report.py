@@ -4,8 +4,8 @@ The facts are the ones the room's KQML facilitator accepts as tells:
 ``(pose <obj> <x> <y> <heading|nil> <sigma_cm>)`` when the object appears, moves
 or is placed, and ``(lifted <obj>)`` when it is lifted. Reader faults stay on
 Zenoh only (the facilitator has no predicate for them). Telling never blocks
-the scan loop: :class:`~roomsense.kqml.reporter.KqmlReporter` queues and sends
-from its own thread, dropping (and counting) the oldest when the peer is gone.
+the scan loop: :class:`~roomsense.agents.runtime.kqml.KqmlTeller` queues and
+sends from its own thread, dropping (and counting) the oldest when the peer is gone.
 
 The room's own context agent re-publishes every told pose on Zenoh (estimator
 ``kqml``), so aimed at it the object would appear twice; the option is meant
@@ -14,15 +14,11 @@ for KQML peers outside the Zenoh room, as in the paper's deployment.
 
 from __future__ import annotations
 
-import logging
 from typing import Any
 
-from roomsense.kqml.reporter import KqmlReporter
+from roomsense.agents.runtime.kqml import KqmlTeller, kqml_secret
+from roomsense.protocol.deployment import Deployment
 from roomsense.protocol.messages import ObjectAppeared, ObjectLifted, ObjectMoved, ObjectPlaced
-
-from .agent import ObjectAgentError
-
-log = logging.getLogger(__name__)
 
 
 def event_fact(event: Any) -> tuple[Any, ...] | None:
@@ -36,32 +32,32 @@ def event_fact(event: Any) -> tuple[Any, ...] | None:
     return None
 
 
-def parse_target(target: str) -> tuple[str, int]:
-    """``HOST:PORT`` (``:PORT`` means 127.0.0.1)."""
-    host, sep, port = target.rpartition(":")
-    if not sep or not port.isdigit() or not 0 < int(port) < 65536:
-        raise ObjectAgentError(f"--kqml-report {target!r} must be HOST:PORT")
-    return host or "127.0.0.1", int(port)
-
-
 class EventReporter:
-    """Tells each event it is called with to a KQML agent at ``HOST:PORT`` as ``sender``."""
+    """An object agent's ``reporter``: tells the fact of each event it is called with, through ``teller``."""
 
-    def __init__(self, target: str, sender: str, *, secret: str | None = None) -> None:
-        host, port = parse_target(target)
-        self.reporter = KqmlReporter(host, port, sender, secret=secret)
-        self.told = 0
+    def __init__(self, teller: KqmlTeller) -> None:
+        self.teller = teller
 
     def __call__(self, event: Any) -> None:
         fact = event_fact(event)
-        if fact is None:
-            return
-        self.reporter.report(fact)
-        self.told += 1
+        if fact is not None:
+            self.teller.tell(fact)
+
+    @property
+    def told(self) -> int:
+        return self.teller.told
 
     @property
     def dropped(self) -> int:
-        return self.reporter.dropped
+        return self.teller.dropped
 
     def close(self) -> None:
-        self.reporter.close()
+        self.teller.close()
+
+
+def event_reporter(deployment: Deployment, target: str, object_id: str) -> EventReporter | None:
+    """A reporter telling ``object_id``'s events to ``HOST:PORT`` with the room's KQML secret; ``None`` without one."""
+    if not target:
+        return None
+    teller = KqmlTeller(target, object_id, secret=kqml_secret(deployment), what="--kqml-report")
+    return EventReporter(teller)

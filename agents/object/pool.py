@@ -7,6 +7,9 @@ late answer is discarded), it never delays the others. A reader that raises
 between ``reopen_min_s`` and ``reopen_max_s``; the agent learns of both
 transitions through :meth:`ReaderPool.cycle` so that ReaderDown / ReaderUp
 events are published in order from the scan loop.
+
+The pool owns its drivers and the :class:`~roomsense.agents.runtime.devices.DeviceScope` they
+were opened in (what they share, e.g. one simulated object): :meth:`ReaderPool.close` closes both.
 """
 
 from __future__ import annotations
@@ -18,14 +21,16 @@ from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from typing import Any, Protocol
 
-from roomsense.agents.runtime.devices.errors import ReaderTimeout
+from roomsense.agents.runtime.devices import DeviceScope, ReaderTimeout
 from roomsense.protocol.messages import TagRead
+
+from .errors import ObjectAgentError
 
 log = logging.getLogger(__name__)
 
 
 class Reader(Protocol):
-    """What the pool needs of a reader driver (agents/readers' ReaderDriver)."""
+    """What the pool needs of a reader driver (a :class:`~roomsense.agents.runtime.devices.ReaderDriver`)."""
 
     def scan(self, timeout: float) -> TagRead | None: ...
 
@@ -129,11 +134,20 @@ class ReaderPool:
         reopen_max_s: float = 5.0,
         timeouts_down: int = 3,
         down: Mapping[str, str] | None = None,
+        specs: Mapping[str, str] | None = None,
+        scope: DeviceScope | None = None,
     ) -> None:
-        """``down`` names readers that could not be opened (id → reason): they start down and are reopened."""
+        """``down`` names readers that could not be opened (id → reason): they start down and are reopened.
+
+        ``specs`` (id → spec) say where each reader was opened, for :meth:`describe`.
+        """
         if not readers:
-            raise ValueError("an object needs at least one reader")
-        down = down or {}
+            raise ObjectAgentError("an object needs at least one reader")
+        down = dict(down or {})
+        self.specs = dict(specs or {})
+        self.opened_down = down
+        """The readers that could not be opened at the start (id → reason)."""
+        self.scope = scope
         self.timeouts_down = timeouts_down
         self.reopen_min_s = reopen_min_s
         self.reopen_max_s = max(reopen_max_s, reopen_min_s)
@@ -150,6 +164,21 @@ class ReaderPool:
     @property
     def reader_ids(self) -> list[str]:
         return [slot.reader_id for slot in self._slots]
+
+    @property
+    def drivers(self) -> dict[str, Reader]:
+        """Reader id → its driver."""
+        return {slot.reader_id: slot.driver for slot in self._slots}
+
+    def describe(self) -> str:
+        """``R1 (rdm6300:///dev/ttyUSB0), R2 (sim://)``, and those that could not be opened yet, with why."""
+        named = ", ".join(
+            f"{reader_id} ({self.specs[reader_id]})" if reader_id in self.specs else reader_id
+            for reader_id in self.reader_ids
+        )
+        if self.opened_down:
+            named += "; not open yet: " + ", ".join(f"{rid} ({why})" for rid, why in self.opened_down.items())
+        return named
 
     def report(self, change: ReaderChange) -> None:
         with self._lock:
@@ -207,6 +236,8 @@ class ReaderPool:
                 slot.driver.close()
             except Exception as exc:
                 log.debug("reader %s close: %s", slot.reader_id, exc)
+        if self.scope is not None:
+            self.scope.close()
 
     def __enter__(self) -> ReaderPool:
         return self

@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import time
 from collections.abc import Mapping
+from typing import Any, ClassVar
 
 import serial
 
@@ -45,7 +46,7 @@ _PARITIES = {"E": serial.PARITY_EVEN, "N": serial.PARITY_NONE, "O": serial.PARIT
 class FeigReader(ReaderDriver):
     driver_name = "feig"
     default_baud = BAUD
-    option_types: Mapping[str, type] = {
+    option_types: ClassVar[Mapping[str, type]] = {
         "address": int,
         "block": int,
         "cache": bool,
@@ -64,7 +65,7 @@ class FeigReader(ReaderDriver):
         retries: int = 2,
         gap_ms: float = 30.0,
         parity: str = "E",
-        **kwargs,  # type: ignore[no-untyped-def]
+        **kwargs: Any,
     ) -> None:
         reader = kwargs.get("reader_id", "")
         if not 0 <= address <= 255:

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import time
 from collections.abc import Mapping
+from typing import Any, ClassVar
 
 import serial
 
@@ -26,9 +27,9 @@ class Rdm6300Reader(ReaderDriver):
 
     driver_name = "rdm6300"
     default_baud = BAUD
-    option_types: Mapping[str, type] = {"hold_ms": float}
+    option_types: ClassVar[Mapping[str, type]] = {"hold_ms": float}
 
-    def __init__(self, url: str, *, hold_ms: float = 0.0, **kwargs) -> None:  # type: ignore[no-untyped-def]
+    def __init__(self, url: str, *, hold_ms: float = 0.0, **kwargs: Any) -> None:
         if hold_ms < 0:
             raise ReaderSpecError(f"hold_ms {hold_ms} must be >= 0", reader=kwargs.get("reader_id", ""))
         self.hold = hold_ms / 1000.0

@@ -1,11 +1,12 @@
 """Simulated reader devices that speak the real bytes of each protocol, for tests, demos and benchmarks.
 
-A device runs a thread serving a :mod:`.simtransport` (pty pair, TCP socket or a pyserial port). What
-it reads is set by :meth:`SimDevice.show` / :meth:`SimDevice.hide` or by a :class:`Script` of tags
-over time. Faults are injected one by one (:meth:`SimDevice.inject`) or at random rates
-(:class:`FaultPlan`); :attr:`SimDevice.sent` counts what was actually put on the wire, so a test can
-compare a driver's counters with the device's. ``stop()`` takes the device away (drivers see
-:class:`~.errors.ReaderDisconnected`), ``start()`` brings it back at the same path or port.
+A device runs a thread serving a :mod:`~roomsense.agents.runtime.devices.transport` (pty pair, TCP
+socket or a pyserial port). What it reads is set by :meth:`SimDevice.show` / :meth:`SimDevice.hide`
+or by a :class:`Script` of tags over time. Faults are injected one by one (:meth:`SimDevice.inject`)
+or at random rates (:class:`FaultPlan`); :attr:`SimDevice.sent` counts what was actually put on the
+wire, so a test can compare a driver's counters with the device's. ``stop()`` takes the device away
+(drivers see :class:`~roomsense.agents.runtime.devices.ReaderDisconnected`), ``start()`` brings it
+back at the same path or port.
 """
 
 from __future__ import annotations
@@ -17,7 +18,7 @@ from abc import ABC, abstractmethod
 from collections import deque
 from collections.abc import Callable, Iterable, Mapping, Sequence
 from dataclasses import asdict, dataclass, field
-from typing import Literal
+from typing import Any, Literal
 
 from roomsense.agents.runtime.devices.transport import Transport
 from roomsense.protocol.frames import rdm6300 as rdm
@@ -253,14 +254,16 @@ class Rdm6300Device(SimDevice):
     ``show(tag, frames=N)`` sends exactly N frames of that tag, then the field is empty again.
     """
 
-    def __init__(self, transport: Transport, *, interval: float = 0.01, variant: rdm.Variant = "ascii", **kw) -> None:
+    def __init__(
+        self, transport: Transport, *, interval: float = 0.01, variant: rdm.Variant = "ascii", **kw: Any
+    ) -> None:
         super().__init__(transport, **kw)
         self.interval = interval
         self.variant = variant
         self._frames_left: int | None = None
         self._next_at = 0.0
 
-    def show(self, tag: SimTag | None, frames: int | None = None) -> None:  # type: ignore[override]
+    def show(self, tag: SimTag | None, frames: int | None = None) -> None:
         with self._changed:
             self._frames_left = frames
             super().show(tag)
@@ -302,7 +305,7 @@ class FeigDevice(SimDevice):
     ``silent=True`` makes it hear requests without answering (a hung reader).
     """
 
-    def __init__(self, transport: Transport, *, address: int = 0, **kw) -> None:
+    def __init__(self, transport: Transport, *, address: int = 0, **kw: Any) -> None:
         super().__init__(transport, **kw)
         self.address = address
         self.silent = False

@@ -1,7 +1,4 @@
-"""Simulated physics and motion: carpets, scripted objects, interference, for tests, demos and sweeps."""
+"""Simulated physics and motion: carpets, scripted objects, interference, and the ``sim`` carpet reader.
 
-from roomsense.agents.errors import AgentError
-
-
-class SimError(AgentError, ValueError):
-    """A simulation is configured wrongly (a route without waypoints, a probability outside [0, 1], …)."""
+A simulation set up wrongly raises :class:`roomsense.agents.runtime.errors.SimulationError`.
+"""

@@ -34,11 +34,10 @@ from typing import Any
 
 import numpy as np
 
+from roomsense.agents.runtime import SimulationError
 from roomsense.protocol.deployment import Carpet, MotionConfig, ObjectConfig
 from roomsense.protocol.estimators import ESTIMATORS, NO_FIX, SINGLE, BatchPoses, estimate_batch, layout_of
 from roomsense.protocol.geometry import CarpetFrame, TagTable, tag_table
-
-from . import SimError
 
 BUCKET_CM = 4.0
 
@@ -54,11 +53,11 @@ class ReadPhysics:
 
     def __post_init__(self) -> None:
         if not self.radius_cm > 0:
-            raise SimError(f"read radius must be > 0 cm, got {self.radius_cm}")
+            raise SimulationError(f"read radius must be > 0 cm, got {self.radius_cm}")
         for name in ("miss", "neighbour", "wrong"):
             value = getattr(self, name)
             if not 0.0 <= value <= 1.0:
-                raise SimError(f"{name} probability must be in [0, 1], got {value}")
+                raise SimulationError(f"{name} probability must be in [0, 1], got {value}")
 
     @classmethod
     def of(cls, motion: MotionConfig) -> ReadPhysics:
@@ -74,7 +73,7 @@ class CarpetPhysics:
         self.frame = CarpetFrame.of(carpet)
         self.tags: TagTable = tag_table(carpet)
         if not len(self.tags):
-            raise SimError(f"carpet {carpet.id!r} has no tagged cells")
+            raise SimulationError(f"carpet {carpet.id!r} has no tagged cells")
         radius = physics.radius_cm
         self._x0 = -radius
         self._y0 = -radius
@@ -211,7 +210,7 @@ def random_poses(carpet: Carpet, length: float, width: float, count: int, rng: n
     ex = np.abs(length / 2 * np.cos(phi)) + np.abs(width / 2 * np.sin(phi))
     ey = np.abs(length / 2 * np.sin(phi)) + np.abs(width / 2 * np.cos(phi))
     if (2 * ex > carpet.width).any() or (2 * ey > carpet.height).any():
-        raise SimError(f"a {length} x {width} cm footprint does not fit carpet {carpet.id!r} at every heading")
+        raise SimulationError(f"a {length} x {width} cm footprint does not fit carpet {carpet.id!r} at every heading")
     x = ex + rng.random(count) * (carpet.width - 2 * ex)
     y = ey + rng.random(count) * (carpet.height - 2 * ey)
     room = frame.points_to_room(np.stack([x, y], axis=-1))

@@ -28,6 +28,7 @@ from dataclasses import dataclass, field, replace
 import numpy as np
 import numpy.typing as npt
 
+from roomsense.agents.runtime import SimulationError
 from roomsense.protocol.location.algorithms import (
     flops,
     multilateration_batch,
@@ -39,16 +40,10 @@ from roomsense.protocol.location.pathloss import PathLossModel
 from roomsense.protocol.location.readermodel import DEGREES, irregularity_profile
 from roomsense.protocol.location.timing import AlohaParams, tag_reading_time
 
-from . import SimError
-
 FloatArray = npt.NDArray[np.float64]
 BoolArray = npt.NDArray[np.bool_]
 MAX_BATCH_CELLS = 1_500_000
 """Upper bound on runs x users x candidate tags held in memory at once."""
-
-
-class SimulationError(SimError):
-    """The simulator was given parameters it cannot run; the message names the parameter."""
 
 
 @dataclass(frozen=True)
@@ -332,8 +327,8 @@ def locate(
                 positions,
                 ranges,
                 mask,
-                wa,
-                min_distance=params.path_loss.min_distance,  # type: ignore[arg-type]
+                wa,  # type: ignore[arg-type]  # set above whenever "nls" is asked for
+                min_distance=params.path_loss.min_distance,
             )
     errors = {
         name: np.where(localized, np.hypot(est[:, 0] - truth[:, 0], est[:, 1] - truth[:, 1]), np.nan)

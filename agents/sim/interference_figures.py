@@ -17,7 +17,9 @@ from typing import Literal
 
 import numpy as np
 
-from .interference import SimParams, SimResult, SimulationError, simulate
+from roomsense.agents.runtime import SimulationError
+
+from .interference import SimParams, SimResult, simulate
 
 Kind = Literal["mle", "reading", "flops"]
 FadingReading = Literal["variance", "sigma"]

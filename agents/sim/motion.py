@@ -22,13 +22,12 @@ from collections.abc import Callable, Sequence
 
 import numpy as np
 
-from roomsense.agents.runtime.deployment import read_tag_map
+from roomsense.agents.runtime import SimulationError, read_tag_map
 from roomsense.protocol.deployment import Carpet, Deployment, MotionConfig, ObjectConfig
 from roomsense.protocol.estimators.layout import layout_of
 from roomsense.protocol.geometry import CarpetFrame
 from roomsense.protocol.messages import TagRead
 
-from . import SimError
 from .carpet import CarpetPhysics, ReadPhysics
 
 Stop = tuple[float, float, float]
@@ -63,9 +62,11 @@ class Motion:
         self.config = config
         self.stops = self._stops(config, home)
         if config.dwell_s < 0:
-            raise SimError(f"dwell_s must be >= 0, got {config.dwell_s}")
+            raise SimulationError(f"dwell_s must be >= 0, got {config.dwell_s}")
         if len(self.stops) > 1 and (config.speed_cm_s <= 0 or config.turn_deg_s <= 0):
-            raise SimError(f"speed_cm_s and turn_deg_s must be > 0, got {config.speed_cm_s} and {config.turn_deg_s}")
+            raise SimulationError(
+                f"speed_cm_s and turn_deg_s must be > 0, got {config.speed_cm_s} and {config.turn_deg_s}"
+            )
         # Per stop: arrival time, dwell end, and the move to the next stop.
         self._starts: list[float] = []
         self._moves: list[float] = []
@@ -92,7 +93,7 @@ class Motion:
         if config.route == "static":
             return (tuple(config.waypoints[0]) if config.waypoints else home,)  # type: ignore[return-value]
         if not config.waypoints:
-            raise SimError("route 'waypoints' needs at least one waypoint (x, y, heading)")
+            raise SimulationError("route 'waypoints' needs at least one waypoint (x, y, heading)")
         return tuple((float(x), float(y), float(h) % 360.0) for x, y, h in config.waypoints)
 
     @property
@@ -163,7 +164,8 @@ class SimulatedObject:
     def reader_position(self, reader_id: str, pose: Stop) -> tuple[float, float]:
         offset = self._offsets.get(reader_id)
         if offset is None:
-            raise SimError(f"object {self.object.id!r} has no reader {reader_id!r} (has: {', '.join(self._offsets)})")
+            known = ", ".join(self._offsets)
+            raise SimulationError(f"object {self.object.id!r} has no reader {reader_id!r} (has: {known})")
         theta = math.radians(pose[2]) - self._front
         c, s = math.cos(theta), math.sin(theta)
         return pose[0] + c * offset[0] - s * offset[1], pose[1] + s * offset[0] + c * offset[1]

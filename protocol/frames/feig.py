@@ -30,7 +30,7 @@ BROADCAST_ADDRESS = 255
 BAUD = 38400
 
 
-def crc16_mcrf4xx(data: bytes, crc: int = 0xFFFF) -> int:
+def crc16_mcrf4xx(data: bytes | bytearray, crc: int = 0xFFFF) -> int:
     """FEIG's CRC16: polynomial 0x8408 (reflected), preset 0xFFFF, no final XOR."""
     for byte in data:
         crc ^= byte

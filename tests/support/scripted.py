@@ -13,8 +13,7 @@ import pytest
 import zenoh
 
 from roomsense.agents.object.agent import ObjectAgent
-from roomsense.agents.runtime.deployment import load_deployment
-from roomsense.agents.session import open_session, stamp
+from roomsense.agents.runtime import load_deployment, open_session, stamp
 from roomsense.protocol.deployment import Deployment, ObjectConfig, ReaderConfig
 from roomsense.protocol.messages import Pose, Scan, TagRead
 
@@ -53,7 +52,7 @@ class ScriptedObject:
         settings = deployment.agent
         if "ring_size" in options:
             settings = msgspec.structs.replace(settings, ring_size=int(options.pop("ring_size")))  # type: ignore[call-overload]
-        self.agent = ObjectAgent(session, deployment.keys, obj, settings, self._estimate, **options)  # type: ignore[arg-type]
+        self.agent = ObjectAgent(deployment, obj, self._estimate, settings=settings, **options).start(session)  # type: ignore[arg-type]
 
     def _estimate(self, _scan: Scan) -> Pose | None:
         return self._next

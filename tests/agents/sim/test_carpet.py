@@ -12,8 +12,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from roomsense.agents.errors import AgentError
-from roomsense.agents.runtime.deployment import load_deployment
-from roomsense.agents.sim import SimError
+from roomsense.agents.runtime import SimulationError, load_deployment
 from roomsense.agents.sim.carpet import (
     CarpetPhysics,
     ReadPhysics,
@@ -27,7 +26,7 @@ from roomsense.agents.sim.motion import TEST2
 from roomsense.protocol.estimators import estimate_batch, layout_of
 from roomsense.protocol.geometry import CarpetFrame, nearest_tag
 
-ROOT = Path(__file__).resolve().parents[2]
+ROOT = Path(__file__).resolve().parents[3]
 DEPLOYMENT = load_deployment(ROOT / "deployments" / "smart-room")
 CARPET = DEPLOYMENT.carpet()
 STAND = DEPLOYMENT.object("stand")
@@ -134,7 +133,7 @@ def test_random_poses_keep_the_footprint_on_the_carpet() -> None:
 
 
 def test_footprint_larger_than_the_carpet_is_an_error() -> None:
-    with pytest.raises(SimError, match="does not fit"):
+    with pytest.raises(SimulationError, match="does not fit"):
         random_poses(CARPET, 200.0, 200.0, 10, np.random.default_rng(0))
 
 
@@ -148,7 +147,7 @@ def test_footprint_larger_than_the_carpet_is_an_error() -> None:
     ],
 )
 def test_bad_physics_is_a_clear_error(kwargs, words: str) -> None:
-    with pytest.raises(SimError, match=words) as info:
+    with pytest.raises(SimulationError, match=words) as info:
         ReadPhysics(**kwargs)
     assert isinstance(info.value, AgentError)
 

@@ -12,8 +12,7 @@ from dataclasses import dataclass, field
 import pytest
 import zenoh
 
-from roomsense.agents.object.runner import ObjectAgentOptions, run_object_agent
-from roomsense.agents.session import decode_sample, open_session
+from roomsense.agents.runtime import decode_sample, open_session
 from roomsense.protocol.deployment import Deployment, parse_deployment
 from roomsense.protocol.messages import (
     ObjectAppeared,
@@ -24,8 +23,8 @@ from roomsense.protocol.messages import (
     Pose,
 )
 
-from ..support.rooms import cart_room
-from ..support.waiting import eventually
+from ...support.rooms import cart_room
+from ...support.waiting import eventually
 
 AGENT = {"scan_hz": 20.0, "placed_after_s": 0.3, "lifted_after_scans": 3, "ring_size": 64}
 
@@ -72,34 +71,14 @@ def watcher(zenoh_endpoint: str) -> Iterator[tuple[zenoh.Session, Collector]]:
             subscriber.undeclare()
 
 
-@pytest.fixture
-def run_agent(zenoh_endpoint: str):
-    """Starts the cart's agent in a thread with its own session; stops it at the end."""
-    started: list[tuple[threading.Thread, threading.Event]] = []
-
-    def start(deployment: Deployment, **options) -> threading.Event:
-        stop = threading.Event()
-        opts = ObjectAgentOptions(object_id="cart", zenoh={"connect": [zenoh_endpoint]}, **options)
-        thread = threading.Thread(target=run_object_agent, args=(deployment, opts, stop), daemon=True)
-        thread.start()
-        started.append((thread, stop))
-        return stop
-
-    yield start
-    for thread, stop in started:
-        stop.set()
-        thread.join(10)
-        assert not thread.is_alive()
-
-
-def test_appeared_moved_placed_in_order_with_increasing_seq(watcher, run_agent) -> None:
+def test_appeared_moved_placed_in_order_with_increasing_seq(watcher, run_object) -> None:
     _session, collector = watcher
     motion = (
         "{ waypoints = [[100.0, 90.0, 0.0], [160.0, 90.0, 0.0]], speed_cm_s = 60.0, dwell_s = 0.8, "
         "miss = 0.0, neighbour = 0.0 }"
     )
     time.sleep(0.2)
-    run_agent(deployment_with(motion))
+    run_object(deployment_with(motion))
     assert eventually(lambda: collector.kinds().count(ObjectPlaced) >= 2, timeout=15)
     kinds = collector.kinds()
     assert kinds[0] is ObjectAppeared
@@ -120,7 +99,7 @@ def test_appeared_moved_placed_in_order_with_increasing_seq(watcher, run_agent) 
     assert all(event.distance > 2.0 or event.turn > 3.0 for event in moves)
 
 
-def test_lifted_when_reads_stop_and_appeared_when_back(watcher, run_agent) -> None:
+def test_lifted_when_reads_stop_and_appeared_when_back(watcher, run_object) -> None:
     _session, collector = watcher
     # Off the carpet (x < -60) nothing is read: the stand is "lifted"; back on it, it appears again.
     motion = (
@@ -128,7 +107,7 @@ def test_lifted_when_reads_stop_and_appeared_when_back(watcher, run_agent) -> No
         "miss = 0.0, neighbour = 0.0 }"
     )
     time.sleep(0.2)
-    run_agent(deployment_with(motion))
+    run_object(deployment_with(motion))
     assert eventually(lambda: collector.kinds().count(ObjectAppeared) >= 2, timeout=15)
     kinds = collector.kinds()
     lifted_at = kinds.index(ObjectLifted)
@@ -138,10 +117,10 @@ def test_lifted_when_reads_stop_and_appeared_when_back(watcher, run_agent) -> No
     assert lifted.last is not None
 
 
-def test_state_queryable_answers_latest_pose_and_since(watcher, run_agent) -> None:
+def test_state_queryable_answers_latest_pose_and_since(watcher, run_object) -> None:
     session, collector = watcher
     time.sleep(0.2)
-    run_agent(deployment_with('{ route = "static", waypoints = [[120.0, 90.0, 45.0]], miss = 0.0 }'))
+    run_object(deployment_with('{ route = "static", waypoints = [[120.0, 90.0, 45.0]], miss = 0.0 }'))
     assert eventually(lambda: ObjectPlaced in collector.kinds())
     # a still object repeats its pose only as a keep-alive: wait for one after the first
     assert eventually(lambda: len(collector.poses) >= 2)
@@ -167,10 +146,10 @@ def test_state_queryable_answers_latest_pose_and_since(watcher, run_agent) -> No
     assert json.loads(reply.ok.payload.to_bytes())["complete"] is False, "seq numbers start far above 0"
 
 
-def test_keepalive_publishes_a_still_pose_at_a_low_rate(watcher, run_agent) -> None:
+def test_keepalive_publishes_a_still_pose_at_a_low_rate(watcher, run_object) -> None:
     _session, collector = watcher
     time.sleep(0.2)
-    run_agent(
+    run_object(
         deployment_with('{ route = "static", waypoints = [[120.0, 90.0, 0.0]], miss = 0.0, neighbour = 0.0 }'),
         keepalive_s=0.25,
     )

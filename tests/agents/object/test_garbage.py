@@ -7,16 +7,17 @@ import signal
 import subprocess
 import sys
 import threading
+from collections.abc import Callable
 from pathlib import Path
+from typing import Any
 
 import zenoh
 
-from roomsense.agents.object.runner import ObjectAgentOptions, run_object_agent
-from roomsense.agents.session import open_session
+from roomsense.agents.runtime import open_session
 from roomsense.protocol.deployment import parse_deployment
 
-from ..support.rooms import cart_room
-from ..support.waiting import eventually
+from ...support.rooms import cart_room
+from ...support.waiting import eventually
 
 DEPLOYMENT = cart_room(
     "{ waypoints = [[80.0, 90.0, 0.0], [220.0, 90.0, 0.0]], speed_cm_s = 80.0, dwell_s = 0.3 }",
@@ -34,12 +35,11 @@ GARBAGE: list[tuple[str, bytes, str | None]] = [
 ]
 
 
-def test_garbage_is_counted_logged_and_survived(tmp_path: Path, zenoh_endpoint: str) -> None:
+def test_garbage_is_counted_logged_and_survived(
+    tmp_path: Path, zenoh_endpoint: str, run_object: Callable[..., Any]
+) -> None:
     (tmp_path / "deployment.toml").write_text(DEPLOYMENT)
     deployment = parse_deployment(DEPLOYMENT)
-    stop = threading.Event()
-    options = ObjectAgentOptions(object_id="cart", zenoh={"connect": [zenoh_endpoint]})
-    agent = threading.Thread(target=run_object_agent, args=(deployment, options, stop), daemon=True)
     command = [sys.executable, "-m", "roomsense.agents", "watch", "--deployment", str(tmp_path), "--no-poses"]
     watch = subprocess.Popen(
         [*command, "--connect", zenoh_endpoint],
@@ -57,7 +57,7 @@ def test_garbage_is_counted_logged_and_survived(tmp_path: Path, zenoh_endpoint: 
         reader.start()
     try:
         with open_session(connect=[zenoh_endpoint]) as session:
-            agent.start()
+            agent = run_object(deployment)
             seen: list[str] = []
             state: list[dict] = []
 
@@ -80,8 +80,6 @@ def test_garbage_is_counted_logged_and_survived(tmp_path: Path, zenoh_endpoint: 
         for reader in readers:
             reader.join(5)
     finally:
-        stop.set()
-        agent.join(10)
         if watch.poll() is None:
             watch.kill()
     err = "".join(errors)
@@ -94,4 +92,4 @@ def test_garbage_is_counted_logged_and_survived(tmp_path: Path, zenoh_endpoint: 
     assert "lab/test/context/events" in err and "lab/test/objects/cart/pose: bad msgpack payload" in err
     after = lines[printed_before_garbage:]
     assert any("object-moved" in line or "object-placed" in line for line in after), "the watcher went on"
-    assert not agent.is_alive()
+    assert agent.agent.bad_queries == 2 and agent.agent.published_poses > 0

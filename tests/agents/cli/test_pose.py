@@ -9,7 +9,7 @@ import pytest
 
 from roomsense.agents.cli import main
 
-ROOT = Path(__file__).resolve().parents[2]
+ROOT = Path(__file__).resolve().parents[3]
 DEPLOYMENT = str(ROOT / "deployments" / "smart-room")
 WORKED = ["R1=2,1,2,11", "R2=2,1,2,3", "R3=1,1,2,2", "R4=1,2,2,1"]
 

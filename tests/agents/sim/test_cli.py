@@ -9,7 +9,7 @@ import pytest
 
 from roomsense.agents.cli import main
 
-ROOT = Path(__file__).resolve().parents[2]
+ROOT = Path(__file__).resolve().parents[3]
 DEPLOYMENT = str(ROOT / "deployments" / "smart-room")
 FIELDS = {
     "position_mean_cm",

@@ -13,10 +13,10 @@ from pathlib import Path
 
 import pytest
 
-from roomsense.agents.runtime.deployment import load_deployment
+from roomsense.agents.runtime import load_deployment
 from roomsense.agents.sim.carpet import ReadPhysics, random_sweep
 
-ROOT = Path(__file__).resolve().parents[2]
+ROOT = Path(__file__).resolve().parents[3]
 DEPLOYMENT = load_deployment(ROOT / "deployments" / "smart-room")
 CARPET = DEPLOYMENT.carpet()
 STAND = DEPLOYMENT.object("stand")

@@ -9,16 +9,15 @@ from pathlib import Path
 import msgspec
 import pytest
 
-from roomsense.agents.runtime.deployment import load_deployment
-from roomsense.agents.sim import SimError
+from roomsense.agents.runtime import SimulationError, load_deployment
 from roomsense.agents.sim.motion import TEST1, TEST2, Motion, SimulatedObject, turn_between
 from roomsense.protocol.deployment import MotionConfig, parse_deployment
 from roomsense.protocol.estimators import estimate
 from roomsense.protocol.messages import TagRead
 
-from ..support.rooms import cart
+from ...support.rooms import cart
 
-ROOT = Path(__file__).resolve().parents[2]
+ROOT = Path(__file__).resolve().parents[3]
 SMART_ROOM = ROOT / "deployments" / "smart-room"
 
 
@@ -98,7 +97,7 @@ def test_waypoints_loop_and_static_stays() -> None:
     ],
 )
 def test_bad_motion_is_a_clear_error(config: MotionConfig, words: str) -> None:
-    with pytest.raises(SimError, match=words):
+    with pytest.raises(SimulationError, match=words):
         Motion(config)
 
 
@@ -165,7 +164,7 @@ def test_scan_reads_all_readers_at_one_instant_and_names_uids() -> None:
 def test_unknown_reader_is_a_clear_error() -> None:
     deployment = load_deployment(SMART_ROOM)
     sim = SimulatedObject(deployment, deployment.object("stand"))
-    with pytest.raises(SimError, match="no reader 'R9'"):
+    with pytest.raises(SimulationError, match="no reader 'R9'"):
         sim.read("R9")
 
 

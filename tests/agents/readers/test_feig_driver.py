@@ -6,8 +6,16 @@ from pathlib import Path
 
 import pytest
 
-from roomsense.agents.readers import FeigReader, ReaderDisconnected, ReaderTimeout, open_reader
+from roomsense.agents.readers.feig import FeigReader
 from roomsense.agents.readers.simdevice import FeigDevice, SimTag
+from roomsense.agents.runtime.devices import (
+    DeviceContext,
+    ReaderCommandError,
+    ReaderDisconnected,
+    ReaderSpecError,
+    ReaderTimeout,
+    open_reader,
+)
 from roomsense.agents.runtime.devices.transport import PtyTransport
 from roomsense.protocol.messages import CarpetCell
 
@@ -24,7 +32,7 @@ def spec(device: FeigDevice) -> str:
 def feig(device: FeigDevice, **options) -> FeigReader:
     """A driver on ``device``; a generous inter-byte gap keeps a loaded machine from splitting answers."""
     options.setdefault("gap_ms", 100.0)
-    reader = open_reader(spec(device), reader_id="R1", carpet="main", **options)
+    reader = open_reader(spec(device), DeviceContext(name="R1", carpet="main"), **options)
     assert isinstance(reader, FeigReader)
     return reader
 
@@ -68,7 +76,7 @@ def test_cache_off_reads_memory_every_scan(device: FeigDevice) -> None:
 
 def test_blank_tag_falls_back_to_the_tag_map(device: FeigDevice) -> None:
     device.show(BLANK)
-    with open_reader(spec(device), reader_id="R1", tag_map={BLANK.uid: CarpetCell(4, 4, 4, 4)}) as reader:
+    with open_reader(spec(device), DeviceContext(name="R1", tag_map={BLANK.uid: CarpetCell(4, 4, 4, 4)})) as reader:
         read = reader.scan(1.0)
     assert read is not None and read.cell == CarpetCell(4, 4, 4, 4)
 
@@ -135,7 +143,7 @@ def test_bus_address_is_respected(feig_pty: FeigDevice) -> None:
 
 
 def test_loop_url_echo_is_recognised_not_taken_for_an_answer() -> None:
-    with open_reader("feig:loop://", reader_id="R1") as reader:
+    with open_reader("feig:loop://", DeviceContext(name="R1")) as reader:
         with pytest.raises(ReaderTimeout):
             reader.scan(0.1)
         assert reader.stats.echoes >= 1 and reader.stats.no_tag == 0
@@ -145,7 +153,7 @@ def test_pty_device_gone_then_back_at_the_same_path(tmp_path: Path) -> None:
     device = FeigDevice(PtyTransport(tmp_path / "R2"))
     device.start()
     device.show(ISO_TAG)
-    reader = open_reader(spec(device), reader_id="R1")
+    reader = open_reader(spec(device), DeviceContext(name="R1"))
     try:
         assert reader.scan(1.0) is not None
         device.stop()
@@ -180,12 +188,11 @@ def test_socket_device_gone_then_back_on_the_same_port(feig_tcp: FeigDevice) -> 
 
 
 def test_bad_options_are_named() -> None:
-    from roomsense.agents.readers import ReaderSpecError
 
     with pytest.raises(ReaderSpecError, match="address 300"):
-        open_reader("feig:loop://?address=300", reader_id="R1")
+        open_reader("feig:loop://?address=300", DeviceContext(name="R1"))
     with pytest.raises(ReaderSpecError, match="parity 'X'"):
-        open_reader("feig:loop://", reader_id="R1", parity="X")
+        open_reader("feig:loop://", DeviceContext(name="R1"), parity="X")
 
 
 class _ScriptedReader:
@@ -234,7 +241,9 @@ def test_frames_with_a_good_crc_but_nonsense_content_are_counted_as_malformed() 
         ]
     )
     try:
-        with open_reader(f"feig:{peer.url}", reader_id="R1", tag_map={ISO_TAG.uid: CarpetCell(9, 9, 9, 9)}) as reader:
+        with open_reader(
+            f"feig:{peer.url}", DeviceContext(name="R1", tag_map={ISO_TAG.uid: CarpetCell(9, 9, 9, 9)})
+        ) as reader:
             assert reader.scan(1.0) is None
             assert reader.stats.malformed == 1
             read = reader.scan(1.0)
@@ -257,7 +266,6 @@ def test_bad_frames_are_logged(feig_tcp: FeigDevice, caplog: pytest.LogCaptureFi
 
 
 def test_programming_a_blank_tag_then_reading_its_cell(device: FeigDevice) -> None:
-    from roomsense.agents.readers import ReaderCommandError
 
     device.show(BLANK)
     with feig(device) as reader:

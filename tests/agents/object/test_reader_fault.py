@@ -4,23 +4,23 @@ from __future__ import annotations
 
 import threading
 import time
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from pathlib import Path
+from typing import Any
 
 import pytest
 import zenoh
 
-from roomsense.agents.object.runner import ObjectAgentOptions, run_object_agent
 from roomsense.agents.readers.simdevice import Rdm6300Device, SimTag
+from roomsense.agents.runtime import decode_sample, open_session
 from roomsense.agents.runtime.devices.transport import PtyTransport
-from roomsense.agents.session import decode_sample, open_session
 from roomsense.agents.sim.motion import SimulatedObject
 from roomsense.protocol.deployment import parse_deployment
 from roomsense.protocol.geometry import nearest_tag
 from roomsense.protocol.messages import ObjectEvent, Pose, ReaderDown, ReaderUp
 
-from ..support.rooms import cart_room
-from ..support.waiting import eventually
+from ...support.rooms import cart_room
+from ...support.waiting import eventually
 
 UID = "0A1B2C3D4E"
 
@@ -53,7 +53,9 @@ def device(tmp_path: Path) -> Iterator[Rdm6300Device]:
     rdm.stop()
 
 
-def test_reader_down_and_up_while_the_others_keep_the_pose(zenoh_endpoint: str, device: Rdm6300Device) -> None:
+def test_reader_down_and_up_while_the_others_keep_the_pose(
+    zenoh_endpoint: str, device: Rdm6300Device, run_object: Callable[..., Any]
+) -> None:
     deployment = deployment_with_r1_tag()
     log: list[object] = []
     lock = threading.Lock()
@@ -74,18 +76,10 @@ def test_reader_down_and_up_while_the_others_keep_the_pose(zenoh_endpoint: str, 
         with lock:
             return [m for m in log[index + 1 :] if isinstance(m, Pose)]
 
-    stop = threading.Event()
-    options = ObjectAgentOptions(
-        object_id="cart",
-        readers={"R1": f"rdm6300://{device.url}"},
-        keepalive_s=0.1,
-        zenoh={"connect": [zenoh_endpoint]},
-    )
     with open_session(connect=[zenoh_endpoint]) as session:
         subscriber = session.declare_subscriber("lab/test/objects/cart/*", on_sample)
         time.sleep(0.2)
-        agent = threading.Thread(target=run_object_agent, args=(deployment, options, stop), daemon=True)
-        agent.start()
+        agent = run_object(deployment, readers={"R1": f"rdm6300://{device.url}"}, keepalive_s=0.1)
         try:
             assert eventually(lambda: any(isinstance(m, Pose) and "R1" in m.readers for m in list(log)))
 
@@ -102,10 +96,8 @@ def test_reader_down_and_up_while_the_others_keep_the_pose(zenoh_endpoint: str, 
             assert up_at is not None and up_at > down_at
             assert eventually(lambda: any("R1" in p.readers for p in poses_since(up_at)))
         finally:
-            stop.set()
-            agent.join(10)
+            agent.stop()
             subscriber.undeclare()
-    assert not agent.is_alive()
     with lock:
         seqs = [m.seq for m in log]
         down = next(m for m in log if isinstance(m, ReaderDown))

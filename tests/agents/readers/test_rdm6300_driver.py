@@ -7,9 +7,10 @@ from pathlib import Path
 
 import pytest
 
-from roomsense.agents.readers import Rdm6300Reader, ReaderDisconnected, ReaderSpecError, open_reader
+from roomsense.agents.readers.rdm6300 import Rdm6300Reader
 from roomsense.agents.readers.simdevice import FaultPlan, Rdm6300Device, SentCounts, SimTag
-from roomsense.agents.runtime.deployment import read_tag_map
+from roomsense.agents.runtime import read_tag_map
+from roomsense.agents.runtime.devices import DeviceContext, ReaderDisconnected, ReaderSpecError, open_reader
 from roomsense.agents.runtime.devices.transport import PtyTransport, SerialPortTransport
 from roomsense.protocol.messages import CarpetCell
 
@@ -55,7 +56,7 @@ def assert_counts_match(reader: Rdm6300Reader, sent: SentCounts) -> None:
 
 def test_pty_reads_map_to_carpet_cells(rdm_pty: Rdm6300Device) -> None:
     with open_reader(
-        f"rdm6300://{rdm_pty.url}", reader_id="R1", tag_map={EM_TAG.uid.lower(): CELL}, carpet="main"
+        f"rdm6300://{rdm_pty.url}", DeviceContext(name="R1", tag_map={EM_TAG.uid.lower(): CELL}, carpet="main")
     ) as reader:
         rdm_pty.show(EM_TAG, frames=5)
         reads = drain(reader, rdm_pty, 5)
@@ -64,7 +65,7 @@ def test_pty_reads_map_to_carpet_cells(rdm_pty: Rdm6300Device) -> None:
 
 
 def test_pty_unmapped_uid_has_no_cell(rdm_pty: Rdm6300Device) -> None:
-    with open_reader(f"rdm6300://{rdm_pty.url}", reader_id="R1") as reader:
+    with open_reader(f"rdm6300://{rdm_pty.url}", DeviceContext(name="R1")) as reader:
         rdm_pty.show(EM_OTHER, frames=2)
         reads = drain(reader, rdm_pty, 2)
     assert reads and all(r.uid == EM_OTHER.uid and r.cell is None for r in reads)
@@ -72,7 +73,7 @@ def test_pty_unmapped_uid_has_no_cell(rdm_pty: Rdm6300Device) -> None:
 
 def test_pty_corrupted_frames_are_counted_and_good_ones_all_arrive(rdm_pty: Rdm6300Device) -> None:
     rdm_pty.inject("checksum", "garbage", "truncated", "checksum", "truncated", "garbage")
-    with open_reader(f"rdm6300://{rdm_pty.url}", reader_id="R1") as reader:
+    with open_reader(f"rdm6300://{rdm_pty.url}", DeviceContext(name="R1")) as reader:
         rdm_pty.show(EM_TAG, frames=40)
         reads = drain(reader, rdm_pty, 40)
         sent = rdm_pty.sent
@@ -85,7 +86,7 @@ def test_pty_corrupted_frames_are_counted_and_good_ones_all_arrive(rdm_pty: Rdm6
 def test_pty_random_fault_rates_match_device_counts(tmp_path: Path) -> None:
     plan = FaultPlan({"checksum": 0.1, "truncated": 0.1, "garbage": 0.1}, seed=7)
     device = Rdm6300Device(PtyTransport(tmp_path / "R1"), interval=0.001, faults=plan, seed=7)
-    with device, open_reader(f"rdm6300://{device.url}", reader_id="R1") as reader:
+    with device, open_reader(f"rdm6300://{device.url}", DeviceContext(name="R1")) as reader:
         device.show(EM_TAG, frames=300)
         drain(reader, device, 300)
         assert_counts_match(reader, device.sent)
@@ -95,7 +96,7 @@ def test_pty_random_fault_rates_match_device_counts(tmp_path: Path) -> None:
 def test_pty_binary_clone_variant(tmp_path: Path) -> None:
     with Rdm6300Device(PtyTransport(tmp_path / "R1"), interval=0.002, variant="binary") as device:
         device.inject("checksum", "truncated")
-        with open_reader(f"rdm6300://{device.url}", reader_id="R1") as reader:
+        with open_reader(f"rdm6300://{device.url}", DeviceContext(name="R1")) as reader:
             device.show(EM_TAG, frames=10)
             reads = drain(reader, device, 10)
             assert_counts_match(reader, device.sent)
@@ -103,13 +104,13 @@ def test_pty_binary_clone_variant(tmp_path: Path) -> None:
 
 
 def test_no_tag_is_none(rdm_pty: Rdm6300Device) -> None:
-    with open_reader(f"rdm6300://{rdm_pty.url}", reader_id="R1") as reader:
+    with open_reader(f"rdm6300://{rdm_pty.url}", DeviceContext(name="R1")) as reader:
         assert reader.scan(0.05) is None
         assert reader.stats.no_tag == 1
 
 
 def test_scan_returns_the_latest_tag_buffered(rdm_pty: Rdm6300Device) -> None:
-    with open_reader(f"rdm6300://{rdm_pty.url}", reader_id="R1") as reader:
+    with open_reader(f"rdm6300://{rdm_pty.url}", DeviceContext(name="R1")) as reader:
         rdm_pty.show(EM_OTHER, frames=3)
         assert rdm_pty.wait_until(lambda s: s.frames_ok == 3)
         rdm_pty.show(EM_TAG, frames=3)
@@ -122,7 +123,7 @@ def test_scan_returns_the_latest_tag_buffered(rdm_pty: Rdm6300Device) -> None:
 
 
 def test_loop_url_with_the_device_writing_into_the_port() -> None:
-    with open_reader("rdm6300:loop://", reader_id="R1", tag_map={EM_TAG.uid: CELL}) as reader:
+    with open_reader("rdm6300:loop://", DeviceContext(name="R1", tag_map={EM_TAG.uid: CELL})) as reader:
         device = Rdm6300Device(SerialPortTransport(reader.port), interval=0.001, seed=5)
         with device:
             device.inject("garbage", "checksum", "truncated")
@@ -133,7 +134,7 @@ def test_loop_url_with_the_device_writing_into_the_port() -> None:
 
 
 def test_socket_url(rdm_tcp: Rdm6300Device) -> None:
-    with open_reader(f"rdm6300:{rdm_tcp.url}", reader_id="R1") as reader:
+    with open_reader(f"rdm6300:{rdm_tcp.url}", DeviceContext(name="R1")) as reader:
         assert rdm_tcp.wait_until(lambda s: rdm_tcp.transport.connected, timeout=5.0)  # type: ignore[attr-defined]
         rdm_tcp.inject("truncated", "checksum", "garbage")
         rdm_tcp.show(EM_TAG, frames=15)
@@ -143,7 +144,7 @@ def test_socket_url(rdm_tcp: Rdm6300Device) -> None:
 
 
 def test_device_gone_raises_disconnected_and_reopen_at_the_same_path_reconnects(rdm_pty: Rdm6300Device) -> None:
-    reader = open_reader(f"rdm6300://{rdm_pty.url}", reader_id="R1")
+    reader = open_reader(f"rdm6300://{rdm_pty.url}", DeviceContext(name="R1"))
     try:
         rdm_pty.show(EM_TAG, frames=2)
         assert drain(reader, rdm_pty, 2)
@@ -171,7 +172,7 @@ def test_device_gone_raises_disconnected_and_reopen_at_the_same_path_reconnects(
 
 
 def test_socket_device_restart_on_the_same_port(rdm_tcp: Rdm6300Device) -> None:
-    reader = open_reader(f"rdm6300:{rdm_tcp.url}", reader_id="R1")
+    reader = open_reader(f"rdm6300:{rdm_tcp.url}", DeviceContext(name="R1"))
     try:
         rdm_tcp.stop()
         with pytest.raises(ReaderDisconnected):
@@ -191,12 +192,12 @@ def test_socket_device_restart_on_the_same_port(rdm_tcp: Rdm6300Device) -> None:
 
 
 def test_lazy_reader_starts_closed(tmp_path: Path) -> None:
-    reader = open_reader(f"rdm6300://{tmp_path / 'nothing'}", reader_id="R9", lazy=True)
+    reader = open_reader(f"rdm6300://{tmp_path / 'nothing'}", DeviceContext(name="R9"), lazy=True)
     assert not reader.is_open
     with pytest.raises(ReaderDisconnected, match="R9"):
         reader.scan(0.01)
     with pytest.raises(ReaderDisconnected, match="cannot open"):
-        open_reader(f"rdm6300://{tmp_path / 'nothing'}", reader_id="R9")
+        open_reader(f"rdm6300://{tmp_path / 'nothing'}", DeviceContext(name="R9"))
 
 
 def test_deployment_tag_map_feeds_the_driver() -> None:
@@ -222,7 +223,7 @@ def test_deployment_tag_map_feeds_the_driver() -> None:
         carpet = "main"
         """
     )
-    with open_reader("rdm6300:loop://", reader_id="R1", tag_map=read_tag_map(deployment)) as reader:
+    with open_reader("rdm6300:loop://", DeviceContext(name="R1", tag_map=read_tag_map(deployment))) as reader:
         device = Rdm6300Device(SerialPortTransport(reader.port), interval=0.001)
         with device:
             device.show(EM_TAG, frames=1)
@@ -231,17 +232,17 @@ def test_deployment_tag_map_feeds_the_driver() -> None:
 
 
 def test_hold_keeps_a_once_only_tag_present(rdm_pty: Rdm6300Device) -> None:
-    with open_reader(f"rdm6300://{rdm_pty.url}?hold_ms=60000", reader_id="R1") as held:
+    with open_reader(f"rdm6300://{rdm_pty.url}?hold_ms=60000", DeviceContext(name="R1")) as held:
         rdm_pty.show(EM_TAG, frames=1)
         assert drain(held, rdm_pty, 1)
         again = held.scan(0.02)
         assert again is not None and again.uid == EM_TAG.uid
         assert held.stats.frames_ok == 1
-    with open_reader(f"rdm6300://{rdm_pty.url}", reader_id="R2") as fresh:
+    with open_reader(f"rdm6300://{rdm_pty.url}", DeviceContext(name="R2")) as fresh:
         rdm_pty.show(EM_TAG, frames=1)
         assert rdm_pty.wait_until(lambda s: s.frames_ok == 2)
         first = fresh.scan(1.0)
         assert first is not None and first.uid == EM_TAG.uid
         assert fresh.scan(0.02) is None
     with pytest.raises(ReaderSpecError, match=r"hold_ms -1\.0 must be >= 0"):
-        open_reader("rdm6300:loop://?hold_ms=-1", reader_id="R3")
+        open_reader("rdm6300:loop://?hold_ms=-1", DeviceContext(name="R3"))
