@@ -12,13 +12,13 @@ import asyncio
 import os
 import sys
 
-from roomsense.agents.errors import UsageError
+from roomsense.agents.runtime.errors import UsageError
 from roomsense.kqml.client import KqmlClient
-from roomsense.kqml.errors import KqmlError
+from roomsense.kqml.errors import KqmlError, KqmlSyntaxError
 from roomsense.kqml.memory import MemoryProvider
 from roomsense.kqml.message import Performative
 from roomsense.kqml.server import KqmlServer
-from roomsense.kqml.syntax import KqmlSyntaxError, Parser, loads
+from roomsense.kqml.syntax import Parser, loads
 
 from .command import Command
 

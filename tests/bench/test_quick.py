@@ -25,6 +25,8 @@ def test_benchmark_quick_mode_runs_to_the_end(name: str, tmp_path: Path) -> None
         text=True,
         timeout=120,
     )
-    assert done.returncode == 0, f"{name} --quick exited {done.returncode}:\n{done.stdout[-2000:]}\n{done.stderr[-3000:]}"
+    assert done.returncode == 0, (
+        f"{name} --quick exited {done.returncode}:\n{done.stdout[-2000:]}\n{done.stderr[-3000:]}"
+    )
     assert done.stdout.strip(), f"{name} --quick printed nothing"
     assert "Traceback" not in done.stderr, done.stderr[-3000:]

@@ -69,7 +69,9 @@ class Recorder(Agent):
 
 
 def _tokens(session: zenoh.Session) -> list[str]:
-    return sorted(str(reply.ok.key_expr) for reply in session.liveliness().get("lab/r/agents/**", timeout=2) if reply.ok)
+    return sorted(
+        str(reply.ok.key_expr) for reply in session.liveliness().get("lab/r/agents/**", timeout=2) if reply.ok
+    )
 
 
 def test_start_declares_then_takes_the_token_and_close_undeclares_in_order(zenoh_endpoint: str) -> None:

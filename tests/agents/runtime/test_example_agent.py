@@ -24,7 +24,9 @@ def test_the_document_shows_the_example_file_whole() -> None:
     blocks = re.findall(r"```python\n(.*?)```", DOC.read_text(), re.S)
     assert EXAMPLE.read_text() in blocks
     assert len(EXAMPLE.read_text().splitlines()) <= 32
-    imports = [line for line in EXAMPLE.read_text().splitlines() if line.startswith(("from roomsense", "import roomsense"))]
+    imports = [
+        line for line in EXAMPLE.read_text().splitlines() if line.startswith(("from roomsense", "import roomsense"))
+    ]
     assert imports == [line for line in imports if line.startswith("from roomsense.agents.runtime import")]
 
 
@@ -60,4 +62,3 @@ def test_the_example_agent_counts_poses_and_answers(tmp_path: Path, zenoh_endpoi
             agent.kill()
         output = agent.communicate()[0]
     assert "roomsense pose counter on lab/count/counter/poses" in output
-

@@ -11,8 +11,8 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from roomsense.agents.errors import AgentError
 from roomsense.agents.runtime import SimulationError, load_deployment
+from roomsense.agents.runtime.errors import AgentError
 from roomsense.agents.sim.carpet import (
     CarpetPhysics,
     ReadPhysics,
