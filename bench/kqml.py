@@ -1,6 +1,7 @@
 """KQML benchmarks: parse+serialize throughput against pykqml, subscription fan-out, ask-one round trip.
 
-Run by hand: ``.venv/bin/python bench/kqml.py`` (add ``--quick`` for a shorter run).
+Run by hand: ``.venv/bin/python bench/kqml.py``; ``--quick`` runs the same code at small sizes in a few
+seconds (the test suite does, so the benchmark cannot break unnoticed; its figures mean little).
 pykqml's import name is ``kqml`` (as is this file's), so pykqml runs in a subprocess started
 with ``-I`` from a temporary directory, on the same corpus, in the same run. Figures are medians.
 """
@@ -17,6 +18,7 @@ import sys
 import tempfile
 import textwrap
 import time
+from dataclasses import dataclass
 from pathlib import Path
 
 from roomsense.kqml.client import KqmlClient
@@ -71,7 +73,7 @@ def ours_parse_serialize(data: bytes) -> tuple[float, int]:
 
 PYKQML_RUNNER = textwrap.dedent(
     """
-    import io, json, sys, time
+    import contextlib, io, json, sys, time
     from kqml import KQMLReader
     data = open(sys.argv[1], "rb").read()
     rounds = int(sys.argv[2])
@@ -204,13 +206,13 @@ async def bench_fanout(subscribers: int, changes: int, rounds: int) -> None:
 # ---------------------------------------------------------------- round trip
 
 
-async def bench_round_trip(count: int) -> None:
+async def bench_round_trip(count: int, warmup: int) -> None:
     provider = MemoryProvider([("pose", "stand", 42.75, 35.6, 90.0)], functional={"pose": 1})
     async with (
         KqmlServer(provider, port=0) as server,
         KqmlClient("127.0.0.1", server.port, name="bench") as client,
     ):
-        for _ in range(200):
+        for _ in range(warmup):
             await client.ask_one(("pose", "stand", "?x", "?y", "?h"))
         samples = []
         for _ in range(count):
@@ -224,9 +226,23 @@ async def bench_round_trip(count: int) -> None:
     print(f"  p50 {p50 * 1e3:.3f} ms   p99 {p99 * 1e3:.3f} ms   (target p50 <= 1 ms)")
 
 
+@dataclass(frozen=True)
+class Sizes:
+    messages: int
+    rounds: int
+    subscribers: int
+    changes: int
+    asks: int
+    warmup_asks: int
+
+
+FULL = Sizes(messages=10_000, rounds=5, subscribers=500, changes=100, asks=5000, warmup_asks=200)
+QUICK = Sizes(messages=1000, rounds=2, subscribers=50, changes=10, asks=200, warmup_asks=20)
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--quick", action="store_true", help="fewer rounds and messages")
+    parser.add_argument("--quick", action="store_true", help="the same measurements at small sizes, in seconds")
     parser.add_argument(
         "--subscribers", nargs=3, type=int, metavar=("PORT", "COUNT", "UPDATES"), help=argparse.SUPPRESS
     )
@@ -234,10 +250,10 @@ def main() -> None:
     if args.subscribers:
         asyncio.run(_subscribers(*args.subscribers))
         return
-    rounds = 3 if args.quick else 5
-    bench_language(3000 if args.quick else 10000, rounds)
-    asyncio.run(bench_fanout(500, 40 if args.quick else 100, rounds))
-    asyncio.run(bench_round_trip(2000 if args.quick else 5000))
+    sizes = QUICK if args.quick else FULL
+    bench_language(sizes.messages, sizes.rounds)
+    asyncio.run(bench_fanout(sizes.subscribers, sizes.changes, sizes.rounds))
+    asyncio.run(bench_round_trip(sizes.asks, sizes.warmup_asks))
 
 
 if __name__ == "__main__":

@@ -255,10 +255,11 @@ class ContextBridge:
             self._remove_member(old)
         mine[ident] = subscription
         group.members.append(subscription)
-        self._send_answer(subscription, answer, None if answer is None else dumps(answer).encode())
+        self._send_answer(subscription, None if answer is None else dumps(answer).encode())
 
-    def _send_answer(self, subscription: _Subscription, answer: Any, content: bytes | None) -> None:
-        if answer is None:
+    def _send_answer(self, subscription: _Subscription, content: bytes | None) -> None:
+        """A ``tell`` of the serialized answer ``content``, or ``sorry`` when there is none."""
+        if content is None:
             subscription.endpoint.send_bytes(subscription.sorry_line)
         else:
             subscription.endpoint.send_bytes(subscription.tell_prefix + content + b")\n")
@@ -335,7 +336,7 @@ class ContextBridge:
             subscription.last = answer
             if content is None and answer is not None:
                 content = dumps(answer).encode()
-            self._send_answer(subscription, answer, content)
+            self._send_answer(subscription, content)
             self.updates_sent += 1
 
     # ------------------------------------------------------------ tell / untell

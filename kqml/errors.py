@@ -31,6 +31,10 @@ class NestingTooDeep(KqmlSyntaxError):
     """A message nests lists deeper than the parser's depth limit; the parser skips the rest of it."""
 
 
+class LimitError(KqmlError, ValueError):
+    """A parser limit (message size, nesting depth) is out of range."""
+
+
 class SerializeError(KqmlError, ValueError):
     """A Python value has no KQML form (a NaN, an unsupported type, an unencodable string)."""
 

@@ -30,7 +30,6 @@ __all__ = ["Facilitator", "Peer"]
 log = logging.getLogger(__name__)
 
 _ATOM_KEYWORDS = (":sender", ":receiver", ":reply-with", ":in-reply-to")
-_ANSWER_VERBS = frozenset({"reply", "sorry", "error", "eos", "tell", "untell"})
 _QUIET_VERBS = frozenset({"reply", "sorry", "error", "eos", "ready", "next", "rest"})
 _BRIDGE_VERBS = ASK_VERBS | {"subscribe", "tell", "untell", "discard"}
 _MAX_PENDING = 10_000

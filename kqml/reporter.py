@@ -20,7 +20,7 @@ import time
 from typing import Any
 
 from . import auth
-from .errors import KqmlSyntaxError, MalformedMessage, SerializeError
+from .errors import AuthenticationFailed, KqmlSyntaxError, MalformedMessage, SerializeError, TransportError
 from .message import Performative
 from .syntax import Parser, dumps
 
@@ -121,11 +121,11 @@ class KqmlReporter:
         if self.secret is not None:
             challenge = self._read_message(sock, parser)
             if challenge is None or challenge.name != "challenge":
-                raise ConnectionError("facilitator sent no challenge")
+                raise AuthenticationFailed("facilitator sent no challenge")
             sock.sendall(auth.answer(challenge, self.secret).encode())
             reply = self._read_message(sock, parser)
             if reply is None or reply.name != "reply":
-                raise ConnectionError(f"authentication refused: {reply}")
+                raise AuthenticationFailed(f"authentication refused: {reply}")
         sock.sendall(Performative("register", [(":name", self.name), (":sender", self.name)]).encode())
         sock.setblocking(False)
         self._parser = parser
@@ -204,7 +204,7 @@ class KqmlReporter:
                     sock = self._connect()
                     delay = self.backoff_initial
                 if not self._drain_answers(sock):
-                    raise ConnectionError("facilitator closed the connection")
+                    raise TransportError("facilitator closed the connection")
                 if batch:
                     self._send(sock, b"".join(batch))
                     self.sent += len(batch)

@@ -16,13 +16,14 @@ message (tracking strings and parentheses, keeping no data) and resumes with the
 
 from __future__ import annotations
 
+import itertools
 import math
 import numbers
 import re
 from dataclasses import dataclass
 from typing import Any, TypeAlias
 
-from .errors import KqmlSyntaxError, MessageTooLarge, NestingTooDeep, SerializeError
+from .errors import KqmlSyntaxError, LimitError, MessageTooLarge, NestingTooDeep, SerializeError
 
 __all__ = [
     "DEFAULT_MAX_DEPTH",
@@ -82,8 +83,8 @@ _LEX = re.compile(
     rb")",
     re.S,
 )
-_FAST = re.compile(
-    rb"([ \t\n\r\f\v]*)([()'`,]"
+_RICH = re.compile(
+    rb"[ \t\n\r\f\v]*([()'`,]"
     rb"|[^ \t\n\r\f\v()\"'`#|," + _CTRL + rb"][^ \t\n\r\f\v()\"'`#" + _CTRL + rb"]*"
     rb'|"[^"\\]*(?:\\.[^"\\]*)*"'
     rb"|\|[^|\\]*(?:\\.[^|\\]*)*\|"
@@ -97,7 +98,7 @@ _ATOM_CACHE: dict[bytes, Any] = {}
 _CACHE_ENTRIES = 65536
 _EXACT_ONLY = frozenset(b"#" + bytes(range(0x20)) + b"\x7f")
 _CACHE_TOKEN_BYTES = 64
-_WS = re.compile(rb"[ \t\n\r\f\v]*")
+_NOT_WS = re.compile(rb"[^ \t\n\r\f\v]")
 _HASH_PARTIAL = re.compile(rb"#[0-9]{0,12}")
 _STRING_ESCAPE = re.compile(rb"\\(.)", re.S)
 _BAR_ESCAPE = re.compile(r"\\(x[0-9a-fA-F]{2}|u[0-9a-fA-F]{4}|U[0-9a-fA-F]{8}|.)", re.S)
@@ -187,7 +188,9 @@ class Parser:
 
     def __init__(self, *, max_message_bytes: int = DEFAULT_MAX_MESSAGE_BYTES, max_depth: int = DEFAULT_MAX_DEPTH):
         if max_message_bytes < 2 or max_depth < 1:
-            raise ValueError("max_message_bytes must be >= 2 and max_depth >= 1")
+            raise LimitError(
+                f"max_message_bytes must be >= 2 and max_depth >= 1, got {max_message_bytes} and {max_depth}"
+            )
         self.max_message_bytes = max_message_bytes
         self.max_depth = max_depth
         self.reset()
@@ -313,7 +316,8 @@ class Parser:
         while True:
             m = match(buf, pos)
             if m is None:
-                p = _WS.match(buf, pos).end()
+                visible = _NOT_WS.search(buf, pos)
+                p = n if visible is None else visible.start()
                 if p >= n:
                     pos = p
                     break
@@ -503,123 +507,64 @@ class Parser:
         return out
 
     def _fast(self, buf: bytes, pos: int, out: list[Any]) -> int:
-        """Run the fast paths while they make progress; returns where the exact parser takes over.
+        """Build whole messages from tokens split in C while that works; returns where the exact parser goes on.
 
-        Messages made of parentheses and plain tokens only are split in C (:meth:`_feed_plain`);
-        a message with a string, a |symbol| or a quote goes through one regex call
-        (:meth:`_feed_complete`) over a window that ends at the next line starting with ``(``.
+        Up to the next string, |symbol|, quote, ``#`` or bad byte, :func:`_plain_tokens` splits the
+        bytes at spaces and parentheses. A message holding a string or a |symbol| is tokenized by one
+        regex call (``_RICH``) over a window that ends at the next line starting with ``(``; the
+        window's reach grows while it succeeds, so a failing pass never costs much. Both feed
+        :meth:`_build`; quotes, counted strings and bad bytes are left to the exact parser.
         """
         n = len(buf)
         limit = self.max_message_bytes
         budget = 256
         while pos < n:
-            end = min(n, pos + limit)
+            end = min(n, pos + limit)  # no window exceeds the size limit: no message built here is too large
             special = _SPECIAL.search(buf, pos, end)
             stop = end if special is None else special.start()
             if stop > pos:
-                advanced = self._feed_plain(buf, pos, stop, out)
-                if advanced > pos:
-                    pos = advanced
+                region = buf[pos:stop]
+                closes = self._build(_plain_tokens(region), out)
+                if closes:
+                    pos += _after_close(region, closes)
                     continue
             if special is None or buf[stop] in _EXACT_ONLY:
-                break  # a counted string or a bad byte: only the exact parser handles those
-            # the regex pass covers the message holding the special byte, up to the next line that opens
-            # a message; its reach grows while it succeeds, so a failing pass never costs much
+                break
             reach = min(end, stop + budget)
             next_line = buf.find(b"\n(", stop, reach)
-            window = (next_line if next_line >= 0 else reach) - pos
-            advanced = self._feed_complete(buf, pos, out, window)
-            if advanced == pos:
+            window_end = next_line if next_line >= 0 else reach
+            tokens = _RICH.findall(buf, pos, window_end)
+            closes = self._build(tokens, out)
+            if not closes:
                 break
-            pos = advanced
+            pos = _after_tokens(buf, pos, window_end, tokens, closes)
             budget = min(budget * 2, 1 << 16)
         return pos
 
-    def _feed_plain(self, buf: bytes, pos: int, stop: int, out: list[Any]) -> int:
-        """Whole messages of ``buf[pos:stop]``, a region without strings, |symbols|, quotes, # or bad bytes."""
-        region = buf[pos:stop]
-        tokens = region.replace(b"(", b" ( ").replace(b")", b" ) ").split()
-        top: list[Any] | None = None
-        parents: list[list[Any]] = []
-        depth_limit = self.max_depth - 1
-        cache = _ATOM_CACHE
-        closes = closes_done = 0
-        complete = False
-        for token in tokens:
-            if token == b"(":
-                if top is not None:
-                    if len(parents) >= depth_limit:
-                        break
-                    parents.append(top)
-                top = []
-            elif token == b")":
-                if top is None:
-                    break
-                closes += 1
-                value = tuple(top)
-                if parents:
-                    top = parents.pop()
-                    top.append(value)
-                else:
-                    out.append(value)
-                    top = None
-                    closes_done = closes
-            else:
-                if top is None:
-                    break
-                value = cache.get(token, _MISSING)
-                if value is _MISSING:
-                    try:
-                        value = _token_value(token)
-                    except UnicodeDecodeError:
-                        break
-                    if len(token) <= _CACHE_TOKEN_BYTES and len(cache) < _CACHE_ENTRIES:
-                        cache[token] = value
-                top.append(value)
-        else:
-            complete = top is None
-        if closes_done == 0:
-            return pos
-        if complete:
-            return pos + len(region.rstrip(b" \t\n\r\f\v"))
-        total = region.count(b")")
-        if closes_done * 2 < total:
-            at = -1
-            for _ in range(closes_done):
-                at = region.find(b")", at + 1)
-            return pos + at + 1
-        at = len(region)
-        for _ in range(total - closes_done + 1):  # back over the unfinished closes to the last finished one
-            at = region.rfind(b")", 0, at)
-        return pos + at + 1
+    def _build(self, tokens: list[bytes], out: list[Any]) -> int:
+        """Append the whole messages ``tokens`` start with to ``out``; returns how many ``)`` tokens they took.
 
-    def _feed_complete(self, buf: bytes, pos: int, out: list[Any], window: int) -> int:
-        """Fast path: tokenize one window in one C call and build whole messages; returns where it stopped.
-
-        It stops at the first thing that needs care (a counted string, a bad byte, an unfinished
-        string, the depth limit, anything outside a list) and leaves it to the exact parser. Its
-        window is never larger than the size limit, so no message it builds can be too large.
+        It stops at the first thing that needs care (a token only the exact parser reads, the depth
+        limit, anything outside a list, an unfinished message) and leaves it to the exact parser,
+        which reports it.
         """
-        end = min(len(buf), pos + window)
-        pairs = _FAST.findall(buf, pos, end)
         top: list[Any] | None = None
         parents: list[list[Any]] = []
         depth_limit = self.max_depth - 1
         cache = _ATOM_CACHE
-        done = 0  # pairs consumed by complete messages
-        index = 0
+        closes = done = 0
         try:
-            for index, (_, token) in enumerate(pairs):
-                c = token[0]
-                if c == 0x28:
+            for token in tokens:
+                if token == b"(":
                     if top is not None:
                         if len(parents) >= depth_limit:
                             break
                         parents.append(top)
                     top = []
-                elif c == 0x29:
+                elif token == b")":
                     if top is None:
                         break
+                    closes += 1
                     value = tuple(top)
                     if parents:
                         top = parents.pop()
@@ -627,7 +572,7 @@ class Parser:
                     else:
                         out.append(value)
                         top = None
-                        done = index + 1
+                        done = closes
                 else:
                     if top is None:
                         break
@@ -640,8 +585,8 @@ class Parser:
                             cache[token] = value
                     top.append(value)
         except (UnicodeDecodeError, ValueError):
-            return _boundary(buf, pos, end, pairs, done)  # the exact parser reports the bad token
-        return _boundary(buf, pos, end, pairs, done)
+            pass  # the exact parser reports the bad token
+        return done
 
     def _fail_value(self, out: list[Any], reason: str, buf: bytes, p: int) -> Any:
         out.append(KqmlSyntaxError(reason, offset=self._offset + p, excerpt=self._excerpt(buf, p)))
@@ -651,15 +596,34 @@ class Parser:
 _BROKEN = object()
 
 
-def _boundary(buf: bytes, pos: int, end: int, pairs: list[tuple[bytes, bytes]], done: int) -> int:
-    """The byte offset just after the first ``done`` (whitespace, token) pairs found from ``pos``."""
-    if done == 0:
-        return pos
-    if done * 2 < len(pairs):
-        return pos + sum(len(ws) + len(tok) for ws, tok in pairs[:done])
-    # count back from the window's last token: the pairs cover every byte but trailing whitespace
-    last = pos + len(buf[pos:end].rstrip(b" \t\n\r\f\v"))
-    return last - sum(len(ws) + len(tok) for ws, tok in pairs[done:])
+def _plain_tokens(region: bytes) -> list[bytes]:
+    """The tokens of a region without strings, |symbols|, quotes, ``#`` or bad bytes: parentheses and words."""
+    return region.replace(b"(", b" ( ").replace(b")", b" ) ").split()
+
+
+def _after_close(region: bytes, closes: int) -> int:
+    """The offset just after the ``closes``-th ``)`` of a region without strings or |symbols|."""
+    total = region.count(b")")
+    if closes * 2 < total:
+        at = -1
+        for _ in range(closes):
+            at = region.find(b")", at + 1)
+        return at + 1
+    at = len(region)
+    for _ in range(total - closes + 1):  # back from the end over the closes not taken
+        at = region.rfind(b")", 0, at)
+    return at + 1
+
+
+def _after_tokens(buf: bytes, pos: int, end: int, tokens: list[bytes], closes: int) -> int:
+    """The offset just after the ``closes``-th ``)`` of the tokens ``_RICH`` found in ``buf[pos:end]``."""
+    if closes == tokens.count(b")") and tokens[-1] == b")":
+        # the tokens cover every byte of the window but its trailing whitespace
+        return pos + len(buf[pos:end].rstrip(b" \t\n\r\f\v"))
+    index = -1
+    for _ in range(closes):
+        index = tokens.index(b")", index + 1)
+    return next(itertools.islice(_RICH.finditer(buf, pos, end), index, None)).end()
 
 
 def loads_all(data: bytes | str, **limits: int) -> list[Any]:

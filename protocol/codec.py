@@ -9,11 +9,11 @@ links where bytes count. The encoding string put on every Zenoh sample is
 from __future__ import annotations
 
 from functools import cache
-from typing import Any, Literal, TypeVar
+from typing import Any, Literal, TypeVar, overload
 
 import msgspec
 
-from .errors import DecodeError
+from .errors import DecodeError, FormatError
 from .messages import SCHEMAS
 
 Format = Literal["json", "msgpack"]
@@ -32,20 +32,24 @@ def encode(message: Any, fmt: Format = "json") -> bytes:
         return _json_encoder.encode(message)
     if fmt == "msgpack":
         return _msgpack_encoder.encode(message)
-    raise ValueError(f"unknown payload format {fmt!r} (known: json, msgpack)")
+    raise _unknown_format(fmt)
 
 
 @cache
-def _decoder(kind: Any, fmt: Format) -> msgspec.json.Decoder | msgspec.msgpack.Decoder:
+def _decoder(kind: Any, fmt: Format) -> msgspec.json.Decoder[Any] | msgspec.msgpack.Decoder[Any]:
     if fmt == "json":
         return msgspec.json.Decoder(kind)
     if fmt == "msgpack":
         return msgspec.msgpack.Decoder(kind)
-    raise ValueError(f"unknown payload format {fmt!r} (known: json, msgpack)")
+    raise _unknown_format(fmt)
 
 
-def decode(payload: bytes | bytearray | memoryview, kind: type[T] | Any, fmt: Format = "json") -> T:
-    """Decode ``payload`` as ``kind`` (a message class or a tagged union).
+@overload
+def decode(payload: bytes | bytearray | memoryview, kind: type[T], fmt: Format = "json") -> T: ...
+@overload
+def decode(payload: bytes | bytearray | memoryview, kind: Any, fmt: Format = "json") -> Any: ...
+def decode(payload: bytes | bytearray | memoryview, kind: Any, fmt: Format = "json") -> Any:
+    """Decode ``payload`` as ``kind`` (a message class, a tagged union such as ``AnyMessage``, a ``list[…]``).
 
     Raises :class:`DecodeError` naming what was wrong and where
     (``Expected `float`, got `str` - at `$.x```).
@@ -70,3 +74,7 @@ def format_of(encoding: str) -> Format:
 
 def _kind_name(kind: Any) -> str:
     return getattr(kind, "__name__", None) or str(kind)
+
+
+def _unknown_format(fmt: str) -> FormatError:
+    return FormatError(f"unknown payload format {fmt!r} (known: json, msgpack)")

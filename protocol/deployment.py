@@ -20,15 +20,14 @@ from __future__ import annotations
 import csv
 import io
 import math
-import re
+from collections.abc import Callable
 from pathlib import Path
-from typing import Literal
+from typing import Literal, NoReturn
 
 import msgspec
 
-from .configbase import ConfigStruct as _Config
-from .configbase import Point
-from .errors import ConfigError
+from .configbase import ConfigStruct, Point
+from .errors import ConfigError, KeyExprError
 from .floor.config import FloorConfig, validate_floor
 from .keys import Keys, check_chunk
 from .location.config import TagGridConfig, TerminalConfig
@@ -37,7 +36,7 @@ from .messages import CarpetCell
 # ---------------------------------------------------------------- transport
 
 
-class TlsConfig(_Config):
+class TlsConfig(ConfigStruct, frozen=True):
     root_ca_certificate: str = ""
     listen_certificate: str = ""
     listen_private_key: str = ""
@@ -46,13 +45,13 @@ class TlsConfig(_Config):
     enable_mtls: bool = False
 
 
-class AuthConfig(_Config):
+class AuthConfig(ConfigStruct, frozen=True):
     user: str = ""
     password: str = ""
     dictionary_file: str = ""
 
 
-class ZenohConfig(_Config):
+class ZenohConfig(ConfigStruct, frozen=True):
     """How agents reach each other. Agents are clients of a router by default."""
 
     mode: Literal["client", "peer", "router"] = "client"
@@ -65,13 +64,13 @@ class ZenohConfig(_Config):
     auth: AuthConfig | None = None
 
 
-class HistoryConfig(_Config):
+class HistoryConfig(ConfigStruct, frozen=True):
     db: str = "sqlite:///var/history.sqlite3"
     batch_rows: int = 2000
     batch_ms: float = 50.0
 
 
-class KqmlConfig(_Config):
+class KqmlConfig(ConfigStruct, frozen=True):
     enabled: bool = True
     host: str = "127.0.0.1"
     port: int = 6200
@@ -80,7 +79,7 @@ class KqmlConfig(_Config):
     idle_timeout_s: float = 600.0
 
 
-class ContextConfig(_Config):
+class ContextConfig(ConfigStruct, frozen=True):
     proximity_cm: float = 150.0
     proximity_hysteresis_cm: float = 10.0
     facing_deg: float = 30.0
@@ -90,7 +89,7 @@ class ContextConfig(_Config):
     """Zone membership tests the circle of radius ``zone_sigma_k * sigma_xy`` around the pose."""
 
 
-class ObjectAgentConfig(_Config):
+class ObjectAgentConfig(ConfigStruct, frozen=True):
     """Defaults for every object agent; an object may override ``estimator``."""
 
     scan_hz: float = 10.0
@@ -107,7 +106,7 @@ class ObjectAgentConfig(_Config):
 # ---------------------------------------------------------------- carpets
 
 
-class PadLayout(_Config):
+class PadLayout(ConfigStruct, frozen=True):
     """Which cells of a pad carry a tag. Rows/columns are skipped, never renumbered."""
 
     pattern: Literal["full", "checkerboard"] = "full"
@@ -121,13 +120,13 @@ class PadLayout(_Config):
         return self.pattern == "full" or (x + y) % 2 == self.parity
 
 
-class PadOverride(_Config):
+class PadOverride(ConfigStruct, frozen=True):
     m: int
     n: int
     layout: PadLayout
 
 
-class Carpet(_Config):
+class Carpet(ConfigStruct, frozen=True):
     """A carpet of ``pads_m`` x ``pads_n`` pads, each a grid of ``columns`` x ``rows`` tag cells.
 
     ``origin`` is where the carpet's (0, 0) lies in the room, ``axis`` the room
@@ -163,7 +162,7 @@ class Carpet(_Config):
         return self.layout
 
 
-class TagEntry(_Config):
+class TagEntry(ConfigStruct, frozen=True):
     """A read-only tag's UID and the carpet cell it lies on."""
 
     uid: str
@@ -174,13 +173,13 @@ class TagEntry(_Config):
 # ---------------------------------------------------------------- objects and zones
 
 
-class ReaderConfig(_Config):
+class ReaderConfig(ConfigStruct, frozen=True):
     id: str
     offset: Point
     spec: str = "sim://"
 
 
-class MotionConfig(_Config):
+class MotionConfig(ConfigStruct, frozen=True):
     """A simulated object's scripted path (for ``roomsense up`` and tests).
 
     ``route`` names a built-in path (``test1``, ``test2``: the carpet paper's
@@ -199,7 +198,7 @@ class MotionConfig(_Config):
     seed: int = 0
 
 
-class ObjectConfig(_Config):
+class ObjectConfig(ConfigStruct, frozen=True):
     """A mobile object. Reader offsets are in the object frame (cm, x forward, y left of centre).
 
     ``front`` says which object axis the heading points along.
@@ -217,7 +216,7 @@ class ObjectConfig(_Config):
     motion: MotionConfig | None = None
 
 
-class Zone(_Config):
+class Zone(ConfigStruct, frozen=True):
     id: str
     polygon: tuple[Point, ...]
     kind: str = ""
@@ -226,7 +225,7 @@ class Zone(_Config):
 # ---------------------------------------------------------------- the deployment
 
 
-class Deployment(_Config):
+class Deployment(ConfigStruct, frozen=True):
     site: str
     room: str
     description: str = ""
@@ -333,13 +332,19 @@ def parse_deployment(raw: bytes | str, *, source: str = "<string>", root: str = 
     return deployment
 
 
+Fail = Callable[[str, str], NoReturn]
+"""Raises the :class:`ConfigError` of a field: ``fail(path, message)``."""
+
+
 def _validate(d: Deployment, source: str) -> None:
-    def fail(path: str, message: str) -> None:
+    def fail(path: str, message: str) -> NoReturn:
         raise ConfigError(message, source=source, path=path)
 
     for value, what in ((d.site, "site"), (d.room, "room")):
-        if not re.match(r"^[A-Za-z0-9_.\-]+$", value):
-            fail(f"$.{what}", f"{value!r} is not a valid key chunk (letters, digits, '_', '-', '.')")
+        try:
+            check_chunk(value, what)
+        except KeyExprError as exc:
+            fail(f"$.{what}", str(exc))
     _unique(fail, "$.carpets", [c.id for c in d.carpets])
     _unique(fail, "$.objects", [o.id for o in d.objects])
     _unique(fail, "$.zones", [z.id for z in d.zones])
@@ -368,7 +373,7 @@ def _validate(d: Deployment, source: str) -> None:
         at = f"$.objects[{i}]"
         try:
             check_chunk(o.id, "object id")
-        except ValueError as exc:
+        except KeyExprError as exc:
             fail(f"{at}.id", str(exc))
         if o.a <= 0 or o.b <= 0:
             fail(f"{at}.a", f"dimensions must be > 0, got a={o.a}, b={o.b}")
@@ -388,7 +393,7 @@ def _validate(d: Deployment, source: str) -> None:
         validate_floor(f, f"$.floors[{i}]", fail)
 
 
-def _unique(fail, path: str, ids: list[str]) -> None:  # type: ignore[no-untyped-def]
+def _unique(fail: Fail, path: str, ids: list[str]) -> None:
     seen: set[str] = set()
     for i, value in enumerate(ids):
         if value in seen:

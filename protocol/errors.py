@@ -9,6 +9,10 @@ class DecodeError(ProtocolError, ValueError):
     """A payload could not be decoded into a known message."""
 
 
+class FormatError(ProtocolError, ValueError):
+    """A payload format other than ``json`` and ``msgpack`` was asked for."""
+
+
 class KeyExprError(ProtocolError, ValueError):
     """A key expression does not follow the roomsense key scheme."""
 
@@ -28,4 +32,4 @@ class GeometryError(ProtocolError, ValueError):
 
 
 class EstimationError(ProtocolError):
-    """A pose could not be estimated from the given reads."""
+    """A pose cannot be estimated: the reads, the object's readers or the estimator asked for are wrong."""

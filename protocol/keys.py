@@ -21,8 +21,6 @@ from dataclasses import dataclass, field
 from .errors import KeyExprError
 
 _CHUNK = re.compile(r"^[A-Za-z0-9_.\-]+$")
-AGENT_KINDS = ("object", "context", "history", "floor", "location", "kqml", "terminal")
-"""The kinds of roomsense's own agents; an agent of one's own may use any other valid chunk."""
 
 
 def check_chunk(value: str, what: str) -> str:
@@ -61,15 +59,9 @@ class Keys:
     def object_state(self, object_id: str = "*") -> str:
         return f"{self.prefix}/objects/{_id(object_id, 'object id')}/state"
 
-    def objects_all(self) -> str:
-        return f"{self.prefix}/objects/**"
-
     # context
     def context_events(self) -> str:
         return f"{self.prefix}/context/events"
-
-    def context(self, *path: str) -> str:
-        return "/".join((f"{self.prefix}/context", *path))
 
     def context_queryable(self) -> str:
         return f"{self.prefix}/context/**"
@@ -109,13 +101,6 @@ class Keys:
         if not key.startswith(head):
             raise KeyExprError(f"key {key!r} is not under prefix {self.prefix!r}")
         return key[len(head) :].split("/")
-
-    def parse_object_key(self, key: str) -> tuple[str, str]:
-        """``<prefix>/objects/<id>/<stream>`` → ``(id, stream)``."""
-        parts = self.relative(key)
-        if len(parts) != 3 or parts[0] != "objects":
-            raise KeyExprError(f"key {key!r} is not '<prefix>/objects/<id>/<stream>'")
-        return parts[1], parts[2]
 
     def object_stream(self, key: str) -> tuple[str, str] | None:
         """``<prefix>/objects/<id>/<stream>`` → ``(id, stream)``, or ``None`` for any other key.

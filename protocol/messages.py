@@ -4,8 +4,15 @@ All messages are frozen msgspec Structs tagged by a ``type`` field with an
 explicit value (never the class name), so a payload names its own schema and
 the Python class can be renamed without breaking the wire. Each stream carries
 one tagged union (see :data:`ObjectEvent`, :data:`ContextEvent`,
-:data:`FloorEvent`). New fields are only ever added with defaults, so older
-readers keep decoding newer payloads and the other way round.
+:data:`FloorEvent`; :data:`AnyMessage` decodes every message). New fields are
+only ever added with defaults, so older readers keep decoding newer payloads
+and the other way round.
+
+Poses, scans and events start with ``object``, ``seq`` and ``time``, declared
+once in :class:`Sequenced`; events end with ``hlc``, declared once in
+:class:`Stamped`. On the wire an event is ``type``, the shared fields, its own
+fields, then ``hlc``; ``tests/protocol/test_protocol_doc.py`` pins the
+documented examples byte for byte.
 
 Times are Unix seconds (float, UTC) taken from the publishing session's Zenoh
 HLC timestamp; ``hlc`` carries that timestamp's full string form
@@ -15,7 +22,34 @@ Lengths are centimetres, angles degrees, counter-clockwise from the room's x axi
 
 from __future__ import annotations
 
+from typing import get_args
+
 import msgspec
+
+# ---------------------------------------------------------------- shared fields
+
+
+class Sequenced(msgspec.Struct, frozen=True):
+    """The fields every message about one object starts with.
+
+    ``object`` is the subject (an object, a player); ``seq`` counts the publisher's messages about it
+    (for context events: the context agent's own events); ``time`` is when it happened.
+    """
+
+    object: str
+    seq: int
+    time: float
+
+
+class Stamped(Sequenced, frozen=True, kw_only=True):
+    """A :class:`Sequenced` message that carries its publisher's HLC timestamp as ``hlc``.
+
+    ``hlc`` is keyword-only, which msgspec places after every other field: on the wire it comes
+    last, after the fields of each event.
+    """
+
+    hlc: str = ""
+
 
 # ---------------------------------------------------------------- reads
 
@@ -40,12 +74,9 @@ class TagRead(msgspec.Struct, frozen=True, tag="tag-read", tag_field="type"):
     rss: float | None = None
 
 
-class Scan(msgspec.Struct, frozen=True, tag="scan", tag_field="type"):
+class Scan(Sequenced, frozen=True, tag="scan", tag_field="type"):
     """One read cycle of an object's readers; readers that answered nothing are absent from ``reads``."""
 
-    object: str
-    seq: int
-    time: float
     reads: tuple[TagRead, ...] = ()
     failed: tuple[str, ...] = ()
 
@@ -53,7 +84,7 @@ class Scan(msgspec.Struct, frozen=True, tag="scan", tag_field="type"):
 # ---------------------------------------------------------------- poses
 
 
-class Pose(msgspec.Struct, frozen=True, tag="pose", tag_field="type"):
+class Pose(Sequenced, frozen=True, tag="pose", tag_field="type"):
     """An object's position and heading in the room frame, with its uncertainty.
 
     ``heading`` is ``None`` when it cannot be known (a single reader answered).
@@ -61,9 +92,6 @@ class Pose(msgspec.Struct, frozen=True, tag="pose", tag_field="type"):
     ``"rejected:R3"``.
     """
 
-    object: str
-    seq: int
-    time: float
     x: float
     y: float
     heading: float | None
@@ -79,67 +107,43 @@ class Pose(msgspec.Struct, frozen=True, tag="pose", tag_field="type"):
 # ---------------------------------------------------------------- object events
 
 
-class ObjectAppeared(msgspec.Struct, frozen=True, tag="object-appeared", tag_field="type"):
+class ObjectAppeared(Stamped, frozen=True, tag="object-appeared", tag_field="type"):
     """The object's first fix since its agent started (or since it was lifted)."""
 
-    object: str
-    seq: int
-    time: float
     pose: Pose
-    hlc: str = ""
 
 
-class ObjectMoved(msgspec.Struct, frozen=True, tag="object-moved", tag_field="type"):
+class ObjectMoved(Stamped, frozen=True, tag="object-moved", tag_field="type"):
     """The pose changed beyond the agent's movement threshold."""
 
-    object: str
-    seq: int
-    time: float
     pose: Pose
     distance: float = 0.0
     turn: float = 0.0
-    hlc: str = ""
 
 
-class ObjectPlaced(msgspec.Struct, frozen=True, tag="object-placed", tag_field="type"):
+class ObjectPlaced(Stamped, frozen=True, tag="object-placed", tag_field="type"):
     """The object settled: its pose has been stable for the configured time."""
 
-    object: str
-    seq: int
-    time: float
     pose: Pose
-    hlc: str = ""
 
 
-class ObjectLifted(msgspec.Struct, frozen=True, tag="object-lifted", tag_field="type"):
+class ObjectLifted(Stamped, frozen=True, tag="object-lifted", tag_field="type"):
     """No reader reads a tag any more: the object is being carried. ``last`` is its last pose."""
 
-    object: str
-    seq: int
-    time: float
     last: Pose | None = None
-    hlc: str = ""
 
 
-class ReaderDown(msgspec.Struct, frozen=True, tag="reader-down", tag_field="type"):
+class ReaderDown(Stamped, frozen=True, tag="reader-down", tag_field="type"):
     """A reader failed (port error, timeouts); the agent goes on with the others."""
 
-    object: str
-    seq: int
-    time: float
     reader: str
     reason: str = ""
-    hlc: str = ""
 
 
-class ReaderUp(msgspec.Struct, frozen=True, tag="reader-up", tag_field="type"):
+class ReaderUp(Stamped, frozen=True, tag="reader-up", tag_field="type"):
     """A reader that was down answers again."""
 
-    object: str
-    seq: int
-    time: float
     reader: str
-    hlc: str = ""
 
 
 ObjectEvent = ObjectAppeared | ObjectMoved | ObjectPlaced | ObjectLifted | ReaderDown | ReaderUp
@@ -150,67 +154,38 @@ ObjectEvent = ObjectAppeared | ObjectMoved | ObjectPlaced | ObjectLifted | Reade
 # events, ``object`` is the subject.
 
 
-class ZoneEntered(msgspec.Struct, frozen=True, tag="zone-entered", tag_field="type"):
-    object: str
-    seq: int
-    time: float
+class ZoneEntered(Stamped, frozen=True, tag="zone-entered", tag_field="type"):
     zone: str
-    hlc: str = ""
 
 
-class ZoneLeft(msgspec.Struct, frozen=True, tag="zone-left", tag_field="type"):
-    object: str
-    seq: int
-    time: float
+class ZoneLeft(Stamped, frozen=True, tag="zone-left", tag_field="type"):
     zone: str
-    hlc: str = ""
 
 
-class ProximityBegan(msgspec.Struct, frozen=True, tag="proximity-began", tag_field="type"):
-    object: str
-    seq: int
-    time: float
+class ProximityBegan(Stamped, frozen=True, tag="proximity-began", tag_field="type"):
     other: str
     distance: float
-    hlc: str = ""
 
 
-class ProximityEnded(msgspec.Struct, frozen=True, tag="proximity-ended", tag_field="type"):
-    object: str
-    seq: int
-    time: float
+class ProximityEnded(Stamped, frozen=True, tag="proximity-ended", tag_field="type"):
     other: str
     distance: float
-    hlc: str = ""
 
 
-class FacingBegan(msgspec.Struct, frozen=True, tag="facing-began", tag_field="type"):
+class FacingBegan(Stamped, frozen=True, tag="facing-began", tag_field="type"):
     """``object``'s front points at ``target`` (an object or a zone, see ``target_kind``)."""
 
-    object: str
-    seq: int
-    time: float
     target: str
     target_kind: str = "object"
-    hlc: str = ""
 
 
-class FacingEnded(msgspec.Struct, frozen=True, tag="facing-ended", tag_field="type"):
-    object: str
-    seq: int
-    time: float
+class FacingEnded(Stamped, frozen=True, tag="facing-ended", tag_field="type"):
     target: str
     target_kind: str = "object"
-    hlc: str = ""
 
 
-class ObjectLost(msgspec.Struct, frozen=True, tag="object-lost", tag_field="type"):
+class ObjectLost(Stamped, frozen=True, tag="object-lost", tag_field="type"):
     """The object's agent is gone (its liveliness token disappeared)."""
-
-    object: str
-    seq: int
-    time: float
-    hlc: str = ""
 
 
 ContextEvent = ZoneEntered | ZoneLeft | ProximityBegan | ProximityEnded | FacingBegan | FacingEnded | ObjectLost
@@ -219,26 +194,18 @@ ContextEvent = ZoneEntered | ZoneLeft | ProximityBegan | ProximityEnded | Facing
 # ---------------------------------------------------------------- floor events
 
 
-class PlayerEntered(msgspec.Struct, frozen=True, tag="player-entered", tag_field="type"):
+class PlayerEntered(Stamped, frozen=True, tag="player-entered", tag_field="type"):
     """A player's tag was read on a floor tile. ``object`` is the player id."""
 
-    object: str
-    seq: int
-    time: float
     floor: str
     tile: int
     tag: str
-    hlc: str = ""
 
 
-class PlayerLeft(msgspec.Struct, frozen=True, tag="player-left", tag_field="type"):
-    object: str
-    seq: int
-    time: float
+class PlayerLeft(Stamped, frozen=True, tag="player-left", tag_field="type"):
     floor: str
     tile: int
     tag: str
-    hlc: str = ""
 
 
 FloorEvent = PlayerEntered | PlayerLeft
@@ -297,29 +264,8 @@ class LocationEstimate(msgspec.Struct, frozen=True, tag="location-estimate", tag
     """Flags such as ``"fallback:wa"`` (multilateration fell back) or ``"unknown-tags:2"``."""
 
 
-Event = ObjectEvent | ContextEvent | FloorEvent
-"""Every event type, for consumers (history, watch) that take all streams."""
+AnyMessage = TagRead | Scan | Pose | ObjectEvent | ContextEvent | FloorEvent | Occupancy | TagList | LocationEstimate
+"""Every message: each is tagged by ``type``, so this one union decodes any roomsense payload."""
 
-EVENT_TYPES: tuple[type, ...] = (
-    ObjectAppeared,
-    ObjectMoved,
-    ObjectPlaced,
-    ObjectLifted,
-    ReaderDown,
-    ReaderUp,
-    ZoneEntered,
-    ZoneLeft,
-    ProximityBegan,
-    ProximityEnded,
-    FacingBegan,
-    FacingEnded,
-    ObjectLost,
-    PlayerEntered,
-    PlayerLeft,
-)
-
-SCHEMAS: dict[type, str] = {
-    cls: cls.__struct_config__.tag  # type: ignore[attr-defined]
-    for cls in (TagRead, Scan, Pose, Occupancy, TagList, LocationEstimate, *EVENT_TYPES)
-}
+SCHEMAS: dict[type, str] = {cls: cls.__struct_config__.tag for cls in get_args(AnyMessage)}
 """Schema name of every message class: its tag value, used in the Zenoh encoding."""

@@ -7,7 +7,16 @@ benchmarks call :func:`estimate_batch` on arrays of many scans.
 
 from .api import ESTIMATORS, Estimator, cell_points, default_tolerance, estimate, estimate_batch, solve, to_pose
 from .batch import FIX, NO_FIX, SINGLE, BatchPoses
-from .errors import BadCellError, BadReadError, DuplicateReadError, LayoutError, UnknownReaderError, UnknownTagError
+from .errors import (
+    BadBatchError,
+    BadCellError,
+    BadReadError,
+    DuplicateReadError,
+    LayoutError,
+    UnknownEstimatorError,
+    UnknownReaderError,
+    UnknownTagError,
+)
 from .layout import ReaderLayout, carpet_info, layout_of
 from .result import Estimate, NoFix
 
@@ -16,6 +25,7 @@ __all__ = [
     "FIX",
     "NO_FIX",
     "SINGLE",
+    "BadBatchError",
     "BadCellError",
     "BadReadError",
     "BatchPoses",
@@ -25,6 +35,7 @@ __all__ = [
     "LayoutError",
     "NoFix",
     "ReaderLayout",
+    "UnknownEstimatorError",
     "UnknownReaderError",
     "UnknownTagError",
     "carpet_info",

@@ -12,6 +12,7 @@ from roomsense.protocol.geometry import tag_centres
 from roomsense.protocol.messages import CarpetCell, Pose, TagRead
 
 from .batch import BatchPoses, paper_batch, rigid_batch
+from .errors import UnknownEstimatorError
 from .layout import CarpetInfo, carpet_info, layout_of
 from .paper import solve_paper
 from .reads import resolve
@@ -31,8 +32,8 @@ def _rigid_tolerance(info: CarpetInfo, tolerance: float | None) -> float:
     return TOLERANCE_FACTOR * info.quantization.bound if tolerance is None else tolerance
 
 
-def _unknown_estimator(estimator: str) -> ValueError:
-    return ValueError(f"unknown estimator {estimator!r} (known: {', '.join(ESTIMATORS)})")
+def _unknown_estimator(estimator: str) -> UnknownEstimatorError:
+    return UnknownEstimatorError(f"unknown estimator {estimator!r} (known: {', '.join(ESTIMATORS)})")
 
 
 def solve(

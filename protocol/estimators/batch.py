@@ -14,7 +14,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .errors import LayoutError
+from .errors import BadBatchError, LayoutError
 from .layout import ReaderLayout
 from .paper import nominal_sigmas, pair_rules, roles_or_raise
 
@@ -65,9 +65,9 @@ def _check_shapes(layout: ReaderLayout, points: np.ndarray, mask: np.ndarray) ->
     mask = np.asarray(mask, dtype=bool)
     readers = len(layout)
     if points.ndim != 3 or points.shape[1:] != (readers, 2):
-        raise ValueError(f"points must have shape (N, {readers}, 2) for {layout.object_id!r}, got {points.shape}")
+        raise BadBatchError(f"points must have shape (N, {readers}, 2) for {layout.object_id!r}, got {points.shape}")
     if mask.shape != points.shape[:2]:
-        raise ValueError(f"mask must have shape {points.shape[:2]}, got {mask.shape}")
+        raise BadBatchError(f"mask must have shape {points.shape[:2]}, got {mask.shape}")
     return points, mask
 
 
@@ -77,7 +77,7 @@ def _clean(points: np.ndarray, mask: np.ndarray, start: int) -> np.ndarray:
     bad = mask & ~finite
     if bad.any():
         row, col = (int(v) for v in np.argwhere(bad)[0])
-        raise ValueError(f"points[{start + row}, {col}] is not finite but masked as read")
+        raise BadBatchError(f"points[{start + row}, {col}] is not finite but masked as read")
     return np.where(mask[..., None], points, 0.0)
 
 

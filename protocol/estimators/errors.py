@@ -36,3 +36,11 @@ class BadCellError(BadReadError, GeometryError):
 
 class LayoutError(EstimationError, ValueError):
     """The object's readers do not fit what an estimator needs (e.g. the paper's four corners)."""
+
+
+class UnknownEstimatorError(EstimationError, ValueError):
+    """No estimator has the name asked for; the message lists the known ones."""
+
+
+class BadBatchError(EstimationError, ValueError):
+    """The arrays given to a batch estimate do not fit the object's readers or hold a non-finite read point."""

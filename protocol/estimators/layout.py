@@ -13,9 +13,6 @@ from roomsense.protocol.geometry import CarpetFrame, Quantization, quantization
 FRONT_DEG: dict[str, float] = {"+x": 0.0, "+y": 90.0, "-x": 180.0, "-y": 270.0}
 """The object-frame angle of the axis the heading points along, per ``ObjectConfig.front``."""
 
-ROLE_NAMES = ("R1", "R2", "R3", "R4")
-"""The paper's corner readers: front-right, back-right, back-left, front-left."""
-
 
 @dataclass(frozen=True, slots=True, eq=False)
 class ReaderLayout:

@@ -16,8 +16,6 @@ import pytest
 from roomsense.kqml.memory import MemoryProvider
 from roomsense.kqml.server import KqmlServerThread
 
-from ..conftest import free_port as free_port  # the KQML tests import it from here
-
 PEERS = Path(__file__).parent / "peers"
 
 

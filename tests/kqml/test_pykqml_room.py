@@ -16,8 +16,8 @@ from typing import Any
 
 import pytest
 
+from ..support.network import free_port
 from ..support.rooms import cart_room
-from .conftest import free_port
 
 DEPLOYMENT = cart_room(
     "{ waypoints = [[80.0, 90.0, 0.0], [220.0, 90.0, 0.0]], speed_cm_s = 60.0, dwell_s = 0.5, seed = 7 }", scan_hz=20.0

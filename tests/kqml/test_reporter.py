@@ -7,7 +7,7 @@ from functools import partial
 from roomsense.kqml.memory import MemoryProvider
 from roomsense.kqml.reporter import KqmlReporter
 
-from ..conftest import free_port
+from ..support.network import free_port
 from ..support.waiting import eventually
 from .conftest import RunningServer
 

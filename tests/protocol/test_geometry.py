@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import math
-from pathlib import Path
 
 import msgspec
 import numpy as np
@@ -11,7 +10,6 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from roomsense.agents.runtime.deployment import load_deployment
 from roomsense.protocol.deployment import Carpet
 from roomsense.protocol.errors import GeometryError
 from roomsense.protocol.geometry import (
@@ -27,9 +25,7 @@ from roomsense.protocol.geometry import (
 )
 from roomsense.protocol.messages import CarpetCell
 
-ROOT = Path(__file__).resolve().parents[2]
-DEPLOYMENT = load_deployment(ROOT / "deployments" / "smart-room")
-CARPET = DEPLOYMENT.carpet()
+from .conftest import CARPET
 
 # The paper's worked example (section IV.E): readings and the tag centres it computes.
 WORKED = {

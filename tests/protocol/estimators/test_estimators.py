@@ -4,14 +4,13 @@ from __future__ import annotations
 
 import itertools
 import math
-from pathlib import Path
 
 import msgspec
+import numpy as np
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from roomsense.agents.runtime.deployment import load_deployment
 from roomsense.protocol.codec import decode, encode
 from roomsense.protocol.deployment import ObjectConfig, ReaderConfig
 from roomsense.protocol.errors import EstimationError, GeometryError
@@ -21,10 +20,12 @@ from roomsense.protocol.estimators import (
     DuplicateReadError,
     LayoutError,
     NoFix,
+    UnknownEstimatorError,
     UnknownReaderError,
     UnknownTagError,
     default_tolerance,
     estimate,
+    estimate_batch,
     layout_of,
     solve,
 )
@@ -33,10 +34,8 @@ from roomsense.protocol.estimators.rigid import solve_rigid
 from roomsense.protocol.geometry import CarpetFrame, nearest_tag, quantization
 from roomsense.protocol.messages import CarpetCell, Pose, TagRead
 
-ROOT = Path(__file__).resolve().parents[2]
-DEPLOYMENT = load_deployment(ROOT / "deployments" / "smart-room")
-CARPET = DEPLOYMENT.carpet()
-STAND = DEPLOYMENT.object("stand")
+from ..conftest import CARPET, STAND
+
 Q = quantization(CARPET)
 TOL = default_tolerance(CARPET)
 
@@ -332,6 +331,11 @@ def test_paper_estimator_needs_corner_readers() -> None:
     assert estimate(odd, CARPET, [TagRead("A", 0.0, CarpetCell(1, 1, 1, 1))], estimator="rigid") is not None
 
 
-def test_unknown_estimator_is_an_error() -> None:
-    with pytest.raises(ValueError, match="unknown estimator 'kalman'"):
-        estimate(STAND, CARPET, reads_of(WORKED), estimator="kalman")
+def test_unknown_estimator_is_a_protocol_error() -> None:
+    for call in (
+        lambda: estimate(STAND, CARPET, reads_of(WORKED), estimator="kalman"),
+        lambda: estimate_batch(STAND, CARPET, np.zeros((1, 4, 2)), np.ones((1, 4), dtype=bool), estimator="kalman"),
+    ):
+        with pytest.raises(UnknownEstimatorError, match=r"estimator 'kalman' \(known: rigid, paper\)") as caught:
+            call()
+        assert isinstance(caught.value, EstimationError) and isinstance(caught.value, ValueError)

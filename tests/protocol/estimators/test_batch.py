@@ -3,17 +3,16 @@
 from __future__ import annotations
 
 import math
-from pathlib import Path
 
 import numpy as np
 import pytest
 
-from roomsense.agents.runtime.deployment import load_deployment
 from roomsense.protocol.deployment import ObjectConfig, ReaderConfig
 from roomsense.protocol.estimators import (
     FIX,
     NO_FIX,
     SINGLE,
+    BadBatchError,
     LayoutError,
     NoFix,
     cell_points,
@@ -27,10 +26,8 @@ from roomsense.protocol.estimators.rigid import solve_rigid
 from roomsense.protocol.geometry import quantization
 from roomsense.protocol.messages import CarpetCell, TagRead
 
-ROOT = Path(__file__).resolve().parents[2]
-DEPLOYMENT = load_deployment(ROOT / "deployments" / "smart-room")
-CARPET = DEPLOYMENT.carpet()
-STAND = DEPLOYMENT.object("stand")
+from ..conftest import CARPET, STAND
+
 Q = quantization(CARPET)
 
 
@@ -118,11 +115,13 @@ def test_batch_from_cells_equals_the_object_agents_call() -> None:
 
 def test_batch_rejects_bad_shapes_and_non_finite_reads() -> None:
     points, mask = noisy_scans(10, seed=1)
-    with pytest.raises(ValueError, match=r"shape \(N, 4, 2\)"):
+    with pytest.raises(BadBatchError, match=r"shape \(N, 4, 2\)"):
         estimate_batch(STAND, CARPET, points[:, :3], mask[:, :3])
+    with pytest.raises(BadBatchError, match=r"mask must have shape \(10, 4\)"):
+        estimate_batch(STAND, CARPET, points, mask[:, :3])
     points[2, 1] = np.nan
     mask[2, 1] = True
-    with pytest.raises(ValueError, match=r"points\[2, 1\] is not finite"):
+    with pytest.raises(BadBatchError, match=r"points\[2, 1\] is not finite"):
         estimate_batch(STAND, CARPET, points, mask)
     mask[2, 1] = False  # a reader that did not read may hold anything
     answers = estimate_batch(STAND, CARPET, points, mask)

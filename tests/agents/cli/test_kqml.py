@@ -11,10 +11,11 @@ import sys
 import pytest
 
 from roomsense.agents.cli import kqml as kqml_cli
-from roomsense.agents.errors import UsageError
+from roomsense.agents.runtime.errors import UsageError
 from roomsense.kqml.client import KqmlClient
 
-from ..conftest import free_port
+from ...kqml.conftest import facilitator as facilitator  # the KQML tests' facilitator fixture
+from ...support.network import free_port
 
 
 def cli(*argv: str) -> int:
