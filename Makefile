@@ -26,7 +26,7 @@ TYPECHECK := build/typecheck
 typecheck: $(STAMP)
 	mkdir -p $(TYPECHECK)/roomsense
 	for pkg in protocol kqml agents; do ln -sfn ../../../$$pkg $(TYPECHECK)/roomsense/$$pkg; done
-	cd $(TYPECHECK) && MYPYPATH=. ../../$(VENV)/bin/mypy --config-file ../../pyproject.toml -p roomsense.protocol -p roomsense.kqml
+	cd $(TYPECHECK) && MYPYPATH=. ../../$(VENV)/bin/mypy --config-file ../../pyproject.toml -p roomsense.protocol -p roomsense.kqml -p roomsense.agents.runtime
 
 bench: $(STAMP)
 	for b in bench/*.py; do $(PY) $$b || exit 1; done

@@ -14,7 +14,7 @@ import sys
 import threading
 import time
 from collections.abc import Callable
-from typing import Any, TextIO, Union
+from typing import Any, TextIO
 
 import zenoh
 
@@ -22,13 +22,11 @@ from roomsense.agents.runtime import SampleWorker, decode_sample, open_session, 
 from roomsense.agents.runtime.deployment import load_deployment
 from roomsense.protocol import messages as m
 from roomsense.protocol.errors import DecodeError
+from roomsense.protocol.messages import AnyMessage
 
 from .command import Command, add_deployment_flag, add_zenoh_flags, zenoh_overrides
 
 log = logging.getLogger(__name__)
-
-AnyMessage = Union[tuple(m.SCHEMAS)]  # type: ignore[valid-type]  # noqa: UP007
-"""Every roomsense message: all are tagged by ``type``, so one union decodes them all."""
 
 
 def _clock(unix: float) -> str:

@@ -108,6 +108,7 @@ def test_served_answers_refusals_and_internal_errors(zenoh_endpoint: str) -> Non
                 return "ok", json.loads(reply.ok.payload.to_bytes())
             return "err", json.loads(reply.err.payload.to_bytes())["error"]
 
+        assert eventually(lambda: list(asking.get("lab/r/recorder/count", timeout=1)), timeout=5)  # routes known
         assert ask("lab/r/recorder/count?a=1;b=x") == ("ok", {"samples": 0, "params": {"a": "1", "b": "x"}})
         assert ask("lab/r/recorder/nothing") == ("err", "unknown recorder key 'recorder/nothing'")
         assert ask("lab/r/recorder/bad-payload") == ("err", "not a pose")
