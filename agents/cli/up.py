@@ -93,7 +93,7 @@ def _configure(parser: argparse.ArgumentParser) -> None:
         "--connect", "-e", action="append", metavar="ENDPOINT", help="use this running router instead of starting one"
     )
     parser.add_argument("--kqml-port", type=int, help="the context agent's KQML port (default: the deployment's)")
-    parser.add_argument("--db", help="history database URL (default: the deployment's, sqlite under var/)")
+    parser.add_argument("--db", help="history database URL (default: the deployment's, in the deployment's var/)")
     parser.add_argument("--duration", type=float, metavar="S", help="stop after S seconds")
     parser.add_argument("--quiet", "-q", action="store_true", help="do not print events")
     parser.add_argument("--poses", action="store_true", help="print pose samples too")

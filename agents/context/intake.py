@@ -20,6 +20,9 @@ from roomsense.protocol.messages import FloorEvent, ObjectEvent, Occupancy, Pose
 
 from .state import ContextState
 
+_JSON_POSE = f"{codec.MIME['json']};{codec.SCHEMA_PREFIX}pose"
+"""``application/json;roomsense/pose``: the encoding of the samples that are most of the traffic."""
+
 
 class TokenChange(NamedTuple):
     """A liveliness token appeared (``alive``) or went, queued in order with the samples."""
@@ -37,10 +40,22 @@ class Intake:
         self._garbage = garbage
 
     def apply(self, items: list[Item | TokenChange], events: list[Any]) -> None:
-        """Apply ``items`` in order, appending the derived events they cause to ``events``."""
+        """Apply ``items`` in order, appending the derived events they cause to ``events``.
+
+        A JSON pose, the bulk, is handled in the loop itself; everything else by :meth:`_apply_one`.
+        """
+        object_stream = self._keys.object_stream
+        update_pose = self._state.update_pose
+        extend = events.extend
         apply_one = self._apply_one
         for item in items:
             try:
+                if type(item) is not TokenChange and item.encoding.startswith(_JSON_POSE):
+                    stream = object_stream(item.key)
+                    if stream is not None and stream[1] == "pose":
+                        pose = decode_object_message(item.payload, Pose, "json", stream[0], "pose")
+                        extend(update_pose(pose, item.arrival))
+                        continue
                 apply_one(item, events)
             except (DecodeError, KeyExprError) as exc:
                 self._garbage.count(item.key, "undecodable payload", str(exc))

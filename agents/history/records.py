@@ -26,8 +26,6 @@ from roomsense.protocol.messages import (
     ZoneLeft,
 )
 
-STREAMS = ("object", "context", "floor")
-
 
 class PoseRow(NamedTuple):
     object: str

@@ -144,10 +144,6 @@ class Launcher:
                         child.next_start = float("inf")
         return exited
 
-    def pids(self) -> list[int]:
-        with self._lock:
-            return [child.pid for child in self.children if child.running() and child.pid is not None]
-
     def stop_all(self) -> None:
         """SIGTERM every child's process group (last started first), SIGKILL after the grace period."""
         with self._lock:

@@ -39,6 +39,8 @@ import zenoh
 log = logging.getLogger(__name__)
 
 _FIRST_IDLE_S = 0.0005
+_new_item = tuple.__new__
+"""Makes an :class:`Item` without the NamedTuple's own ``__new__``, a Python function too slow per sample."""
 
 
 class Item(NamedTuple):
@@ -107,9 +109,7 @@ class SampleWorker:
             return
         queue = self._queue
         if len(queue) >= self.max_pending:
-            self.dropped += 1
-            if self.dropped == 1 or self.dropped % 10_000 == 0:
-                log.warning("%s: %d items dropped (the worker is behind)", self.name, self.dropped)
+            self._drop()
             return
         self._received += 1
         queue.append(item)
@@ -118,9 +118,24 @@ class SampleWorker:
 
     __call__ = push
 
+    def _drop(self) -> None:
+        self.dropped += 1
+        if self.dropped == 1 or self.dropped % 10_000 == 0:
+            log.warning("%s: %d items dropped (the worker is behind)", self.name, self.dropped)
+
     def on_sample(self, sample: zenoh.Sample) -> None:
-        """A subscriber callback: queue the sample as an :class:`Item`."""
-        self.push(Item(str(sample.key_expr), sample.payload.to_bytes(), str(sample.encoding), time.time()))
+        """A subscriber callback: queue the sample as an :class:`Item` (:meth:`push`, inlined: it runs per sample)."""
+        if self._closed:
+            return
+        queue = self._queue
+        if len(queue) >= self.max_pending:
+            self._drop()
+            return
+        self._received += 1
+        fields = (str(sample.key_expr), sample.payload.to_bytes(), str(sample.encoding), time.time())
+        queue.append(_new_item(Item, fields))
+        if self._sleeping:
+            self._wake.set()
 
     def pull(self, subscriber: zenoh.Subscriber, *, idle_s: float = 0.01) -> None:
         """Empty ``subscriber`` (declared with a FIFO channel) on a thread of its own, in batches of :class:`Item`.
@@ -230,7 +245,7 @@ class _Puller(threading.Thread):
         batch = self._worker.batch
         handle = self._worker.handle
         clock = time.time
-        new_item = tuple.__new__  # Item's own __new__ is a Python function: too slow per sample
+        new_item = _new_item
         idle_s = _FIRST_IDLE_S
         while True:
             stopping = self._stopping

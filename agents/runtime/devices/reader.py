@@ -115,7 +115,6 @@ class ReaderDriver(ABC):
         self._port: serial.SerialBase | None = None
         self._lock = threading.RLock()
         self._last_warning = 0.0
-        self._warned_counts: dict[str, int] = {}
         self.window_failures = 0
         if not lazy:
             self._open()

@@ -77,12 +77,6 @@ class PtyTransport(Transport):
     def url(self) -> str:
         return str(self.link)
 
-    @property
-    def slave_name(self) -> str:
-        if self._slave is None:
-            raise OSError("pty transport is not open")
-        return os.ttyname(self._slave)
-
     def open(self) -> None:
         master, slave = os.openpty()
         tty.setraw(slave)
