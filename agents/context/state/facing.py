@@ -175,11 +175,13 @@ class Facing:
 
     def end_all(self, tracked: Tracked, out: list[Any]) -> None:
         """A gone object faces nothing (ended in target order), and its viewers stop facing it (in id order)."""
+        objects = self._roster.objects
         for kind, target in sorted(tracked.facing):
+            if kind == "object":
+                objects[target].faced_by.discard(tracked.id)
             out.append(self._events.make(FacingEnded, object=tracked.id, target=target, target_kind=kind))
             self._events.changed.add("facing")
         tracked.facing.clear()
-        objects = self._roster.objects
         for viewer_id in sorted(tracked.faced_by):
             self._unface(objects[viewer_id], "object", tracked.id, out)
         self.moved.discard(tracked.id)

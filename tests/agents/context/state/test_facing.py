@@ -83,3 +83,21 @@ def test_facing_matches_brute_force_without_hysteresis() -> None:
     expected = sorted((a, b, "object") for a in where for b in where if faces(a, b))
     assert expected, "the random room should hold some facing pairs"
     assert state.facing_pairs() == expected
+
+
+def test_a_lost_viewer_ends_its_facing_once() -> None:
+    """When a viewer is lost its facing ends with it; its target moving later ends nothing a second time."""
+    state = ContextState(StateSettings(facing_deg=30.0, facing_range_cm=500.0))
+    viewer, target = Poser("viewer"), Poser("target")
+    state.update_pose(target(300.0, 0.0, heading=None))
+    state.update_pose(viewer(0.0, 0.0, heading=0.0))
+    assert kinds(state.evaluate_facing()) == [FacingBegan]
+    state.set_token("viewer", True)
+    lost = state.set_token("viewer", False)
+    assert [(type(e).__name__, e.object, getattr(e, "target", None)) for e in lost] == [
+        ("ObjectLost", "viewer", None),
+        ("FacingEnded", "viewer", "target"),
+    ]
+    state.update_pose(target(310.0, 0.0, heading=None))
+    assert state.evaluate_facing() == []
+    assert state.tracked("target").faced_by == set()
