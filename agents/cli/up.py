@@ -24,6 +24,7 @@ from roomsense.agents.runtime import (
     UsageError,
     open_router,
     open_session,
+    parse_host_port,
     router_endpoints,
     stop_on_signals,
 )
@@ -41,10 +42,10 @@ DEFAULT_DEPLOYMENT = "deployments/smart-room"
 def connectable(endpoint: str) -> str:
     """The endpoint a local client connects to for a listen endpoint (``0.0.0.0`` → ``127.0.0.1``)."""
     proto, sep, address = endpoint.partition("/")
-    host, colon, port = address.rpartition(":")
-    if not sep or not colon or not port.isdigit() or port == "0":
+    if not sep:
         raise UsageError(f"listen endpoint {endpoint!r} must be '<proto>/<host>:<port>' with a fixed port")
-    if host in ("0.0.0.0", "[::]", ""):
+    host, port = parse_host_port(address, what=f"listen endpoint {endpoint!r}: the address")
+    if host in ("0.0.0.0", "::"):
         host = "127.0.0.1"
     return f"{proto}/{host}:{port}"
 
