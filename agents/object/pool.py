@@ -165,6 +165,11 @@ class ReaderPool:
     def reader_ids(self) -> list[str]:
         return [slot.reader_id for slot in self._slots]
 
+    @property
+    def drivers(self) -> dict[str, Reader]:
+        """Reader id → its driver."""
+        return {slot.reader_id: slot.driver for slot in self._slots}
+
     def describe(self) -> str:
         """``R1 (rdm6300:///dev/ttyUSB0), R2 (sim://)``, and those that could not be opened yet, with why."""
         named = ", ".join(

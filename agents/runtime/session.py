@@ -93,7 +93,7 @@ def query_params(query: zenoh.Query | zenoh.Selector | str) -> dict[str, str]:
     """
     parameters = zenoh.Parameters(query.partition("?")[2]) if isinstance(query, str) else query.parameters
     params: dict[str, str] = {}
-    pairs: Iterable[tuple[str, str]] = parameters  # type: ignore[assignment]  # the stub types __iter__ wrongly
+    pairs: Iterable[tuple[str, str]] = parameters  # type: ignore[assignment]  # zenoh declares __iter__ as returning a list
     for name, value in pairs:
         if "&" in value:
             first, *rest = value.split("&")

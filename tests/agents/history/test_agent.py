@@ -102,8 +102,8 @@ def test_duplicates_and_garbage_are_counted(
         assert (f"{keys.prefix}/objects/q/pose", "undecodable payload: pose of 'p' published under object 'q'") in (
             store.garbage.recent
         )
-        key, reason = store.garbage.last or ("", "")
-        assert key == f"{keys.prefix}/objects/p/other" and reason == "unexpected key"
+        # The object streams and context/events are taken by two threads: their garbage may come in either order.
+        assert (f"{keys.prefix}/objects/p/other", "unexpected key") in store.garbage.recent
         stats = store.stats()
         assert stats["received"] == 9 and stats["dropped"] == 0 and stats["backfill_requests"] == 0
 

@@ -87,7 +87,7 @@ def tokens(text: str, where: str, kind: DeviceKind | None) -> Iterator[Example]:
 
 
 def named_values(text: str, where: str, kind: DeviceKind) -> Iterator[Example]:
-    """The SPEC of every ``NAME=SPEC`` in a spec option's help (``R1=…``), placeholders left out."""
+    """The SPEC of every ``NAME=SPEC`` in a spec option's help (``R1=…``), leaving out the metavariables."""
     for match in _NAMED.finditer(text):
         spec = _clean(match.group(2))
         if not _PLACEHOLDER.match(spec):
