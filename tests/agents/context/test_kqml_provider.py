@@ -38,12 +38,16 @@ def test_asks_tells_history_and_subscriptions(
         ContextAgent(deployment).start(sessions()) as agent,
         HistoryAgent(deployment, backend, backfill=False).start(sessions()) as store,
     ):
+        # The router routes to the store once it has its declarations: it has them when it shows its token.
+        probe = sessions()
+        store_token = deployment.keys.agent("history", "main")
+        wait(lambda: list(probe.liveliness().get(store_token, timeout=1)), what="the history store's token")
         a, b = scripted("a"), scripted("b")
         begin = time.time()
         a.place(100.0, 100.0, heading=0.0)
         b.place(150.0, 100.0, heading=None)
         wait(lambda: len(agent.state) == 2 and agent.state.near_pairs(), what="two objects near")
-        wait(lambda: len(backend.seqs("a")) >= 1, what="a stored")
+        wait(lambda: backend.pose_at("a", time.time()) is not None, what="a's pose stored")
         middle = time.time()
         server = agent.serve_kqml("127.0.0.1", 0)  # served on the agent's state until the agent stops
 
