@@ -68,6 +68,30 @@ class HistoryConfig(ConfigStruct, frozen=True):
     db: str = "sqlite:///var/history.sqlite3"
     batch_rows: int = 2000
     batch_ms: float = 50.0
+    spool_rows: int = 200_000
+    """Rows the store holds in memory while its database cannot be written (a full disk); beyond, it drops."""
+    health_check_s: float = 2.0
+    """How often the store checks that its database file is still the one it opened and writable."""
+
+
+class ValidationConfig(ConfigStruct, frozen=True):
+    """What a sample must be to count: the limits every receiver (context, history, KQML bridge) applies.
+
+    Sizes are bytes, skews seconds, the margin centimetres around the deployment's carpets, floors,
+    tag grids and zones.
+    """
+
+    max_payload_bytes: int = 64 * 1024
+    """A sample whose payload is larger is refused at decode."""
+    max_message_bytes: int = 16 * 1024 * 1024
+    """Zenoh's own limit on a message an agent's session takes (replies included): larger ones it drops."""
+    future_skew_s: float = 10.0
+    """How far ahead of the receiver's clock (and of the sample's HLC time) a sample's time may be."""
+    past_skew_s: float = 600.0
+    """How far behind the receiver's clock a live sample's time may be (replayed history is older)."""
+    bounds_margin_cm: float = 100.0
+    ad_hoc_objects: bool = False
+    """Accept poses and events for object ids the deployment does not list (objects and terminals)."""
 
 
 class KqmlConfig(ConfigStruct, frozen=True):
@@ -214,6 +238,10 @@ class ObjectConfig(ConfigStruct, frozen=True):
     carpet: str = ""
     estimator: Literal["rigid", "paper", ""] = ""
     motion: MotionConfig | None = None
+    kqml_reporter: str = ""
+    """The KQML agent (its registered name) that tells this object's poses, when it has no object agent."""
+    ring_size: int = 0
+    """Messages its agent keeps for gap repair; 0 takes ``[agent] ring_size``."""
 
 
 class Zone(ConfigStruct, frozen=True):
@@ -234,6 +262,7 @@ class Deployment(ConfigStruct, frozen=True):
     kqml: KqmlConfig = KqmlConfig()
     context: ContextConfig = ContextConfig()
     agent: ObjectAgentConfig = ObjectAgentConfig()
+    validation: ValidationConfig = ValidationConfig()
     carpets: tuple[Carpet, ...] = ()
     tags: tuple[TagEntry, ...] = ()
     tag_map_file: str = ""
@@ -345,6 +374,20 @@ def _validate(d: Deployment, source: str) -> None:
             check_chunk(value, what)
         except KeyExprError as exc:
             fail(f"$.{what}", str(exc))
+    v = d.validation
+    if v.max_payload_bytes < 1024:
+        fail("$.validation.max_payload_bytes", f"must be >= 1024, got {v.max_payload_bytes}")
+    if v.max_message_bytes < v.max_payload_bytes:
+        fail("$.validation.max_message_bytes", f"must be >= max_payload_bytes ({v.max_payload_bytes})")
+    for name in ("future_skew_s", "past_skew_s"):
+        if not getattr(v, name) > 0:
+            fail(f"$.validation.{name}", f"must be > 0, got {getattr(v, name)}")
+    if not v.bounds_margin_cm >= 0:
+        fail("$.validation.bounds_margin_cm", f"must be >= 0, got {v.bounds_margin_cm}")
+    if d.history.spool_rows < 0:
+        fail("$.history.spool_rows", f"must be >= 0, got {d.history.spool_rows}")
+    if not d.history.health_check_s > 0:
+        fail("$.history.health_check_s", f"must be > 0, got {d.history.health_check_s}")
     _unique(fail, "$.carpets", [c.id for c in d.carpets])
     _unique(fail, "$.objects", [o.id for o in d.objects])
     _unique(fail, "$.zones", [z.id for z in d.zones])
@@ -383,6 +426,10 @@ def _validate(d: Deployment, source: str) -> None:
         for j, r in enumerate(o.readers):
             if abs(r.offset[0]) > o.a or abs(r.offset[1]) > o.b:
                 fail(f"{at}.readers[{j}].offset", f"{r.offset} lies outside the {o.a} x {o.b} cm object")
+        if o.ring_size < 0:
+            fail(f"{at}.ring_size", f"must be >= 0 (0: the [agent] ring_size), got {o.ring_size}")
+        if o.kqml_reporter and (any(c.isspace() for c in o.kqml_reporter) or "(" in o.kqml_reporter):
+            fail(f"{at}.kqml_reporter", f"{o.kqml_reporter!r} is not a KQML agent name")
         if o.carpet and o.carpet not in carpet_ids:
             fail(f"{at}.carpet", f"no carpet {o.carpet!r} (known: {', '.join(sorted(carpet_ids))})")
     for i, z in enumerate(d.zones):

@@ -13,7 +13,8 @@ runtime's, once for every agent:
 3. the agent says who it is (:meth:`Agent.describe`) and runs until a signal,
    ``--duration`` or the end of its own loop;
 4. :meth:`Agent.close` undeclares the token first (the room learns at once that
-   the agent leaves), then its inputs (subscribers and queryables: nothing new
+   the agent leaves), lets the agent wait for what is still on its way
+   (``quiesce()``), undeclares its inputs (subscribers and queryables: nothing new
    comes in), lets its workers finish what they hold, calls ``stop()`` and
    undeclares its outputs (publishers) last, so ``stop()`` can still publish;
 5. the session is closed.
@@ -229,6 +230,9 @@ class Agent(ABC):
         """The agent's main loop, until ``stop`` is set. The default has none: it waits."""
         stop.wait()
 
+    def quiesce(self) -> None:  # noqa: B027 - a hook most agents do not need
+        """Wait for what is still on its way to the agent (its inputs are still declared); called at close."""
+
     def stop(self) -> None:  # noqa: B027 - a hook most agents do not need
         """Release what the agent holds; called after its inputs are undeclared and drained."""
 
@@ -271,12 +275,13 @@ class Agent(ABC):
         return self
 
     def close(self) -> None:
-        """Token, inputs, workers, the :meth:`stop` hook, outputs; safe to call twice."""
+        """Token, :meth:`quiesce`, inputs, workers, :meth:`stop`, outputs; safe to call twice."""
         bus = self._bus
         if bus is None:
             return
         try:
             bus.undeclare_token()
+            self.quiesce()
             bus.close_inputs()
             self.stop()
         finally:

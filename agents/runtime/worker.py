@@ -50,6 +50,13 @@ class Item(NamedTuple):
     payload: bytes
     encoding: str
     arrival: float
+    hlc: str = ""
+    """The sample's timestamp as text (``<ntp64>/<zenoh id>``: its HLC time and its publisher), ``""`` without one."""
+
+
+def _hlc(sample: zenoh.Sample) -> str:
+    timestamp = sample.timestamp
+    return "" if timestamp is None else str(timestamp)
 
 
 class SampleWorker:
@@ -132,7 +139,7 @@ class SampleWorker:
             self._drop()
             return
         self._received += 1
-        fields = (str(sample.key_expr), sample.payload.to_bytes(), str(sample.encoding), time.time())
+        fields = (str(sample.key_expr), sample.payload.to_bytes(), str(sample.encoding), time.time(), _hlc(sample))
         queue.append(_new_item(Item, fields))
         if self._sleeping:
             self._wake.set()
@@ -256,7 +263,9 @@ class _Puller(threading.Thread):
                     sample = try_recv()
                     if sample is None:
                         break
-                    fields = (str(sample.key_expr), sample.payload.to_bytes(), str(sample.encoding), clock())
+                    stamp = sample.timestamp
+                    hlc = "" if stamp is None else str(stamp)
+                    fields = (str(sample.key_expr), sample.payload.to_bytes(), str(sample.encoding), clock(), hlc)
                     append(new_item(Item, fields))
             except zenoh.ZError:
                 stopping = True  # the subscriber was undeclared

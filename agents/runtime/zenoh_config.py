@@ -79,6 +79,8 @@ def zenoh_config(
     _insert(conf, "scouting/multicast/enabled", settings.multicast_scouting)
     _insert(conf, "scouting/delay", 0)
     _insert(conf, "connect/retry", RECONNECT)
+    if deployment is not None:
+        _insert(conf, "transport/link/rx/max_message_size", deployment.validation.max_message_bytes)
     tls = settings.tls
     if tls is not None:
         for name in _TLS_FILES:

@@ -81,6 +81,9 @@ facing_range_cm = 500.0
 
 [agent]
 ring_size = 4096
+
+[validation]
+ad_hoc_objects = true
 {tables}{ZONES}"""
 
 

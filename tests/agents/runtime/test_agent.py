@@ -60,6 +60,9 @@ class Recorder(Agent):
             raise AgentError("the recorder's loop failed")
         stop.wait()
 
+    def quiesce(self) -> None:
+        self.events.append(f"quiesce with {self.worker.received} received")  # its subscriber still declared
+
     def stop(self) -> None:
         self.events.append(f"stop after {self.samples} samples")
         self.publisher.put(b"last words")  # outputs are still declared in stop()
@@ -87,7 +90,7 @@ def test_start_declares_then_takes_the_token_and_close_undeclares_in_order(zenoh
         assert eventually(lambda: agent.worker.received == 200, timeout=5)
         assert agent.samples < 200  # still handling: close() lets the worker finish before stop()
         agent.close()
-        assert agent.events == ["declare", "stop after 200 samples"]
+        assert agent.events == ["declare", "quiesce with 200 received", "stop after 200 samples"]
         assert eventually(lambda: last_words == [b"last words"], timeout=5)
         assert eventually(lambda: _tokens(watcher) == [], timeout=5)
         assert not list(watcher.get("lab/r/recorder/count", timeout=1))

@@ -109,7 +109,7 @@ def test_on_sample_copies_samples_and_pull_empties_a_fifo_channel(zenoh_endpoint
         time.sleep(0.3)
         for n in range(500):
             putting.put(f"lab/r/pulled/{n % 5}", f"{n}".encode(), encoding="application/json")
-        putting.put("lab/r/cb/x", b"{}", encoding="application/json;roomsense/pose")
+        putting.put("lab/r/cb/x", b"{}", encoding="application/json;roomsense/pose", timestamp=putting.new_timestamp())
         assert eventually(lambda: len(items) == 501, timeout=10)
         worker.close()
         callback.undeclare()
@@ -118,6 +118,7 @@ def test_on_sample_copies_samples_and_pull_empties_a_fifo_channel(zenoh_endpoint
     assert len(by_key) == 1 and by_key[0].payload == b"{}"
     assert by_key[0].encoding == "application/json;roomsense/pose"
     assert by_key[0].arrival > 0
+    assert by_key[0].hlc.endswith(f"/{putting.zid()}")  # the timestamp names its publisher
     pulled_numbers = sorted(int(item.payload) for item in items if item.key.startswith("lab/r/pulled/"))
     assert pulled_numbers == list(range(500))
     assert worker.received == worker.handled == 501
