@@ -18,11 +18,13 @@ and :meth:`Deployment.resolve_url` apply that one rule.
 from __future__ import annotations
 
 import csv
+import difflib
 import io
 import math
+import re
 from collections.abc import Callable
 from pathlib import Path
-from typing import Literal, NoReturn
+from typing import Any, Literal, NoReturn
 
 import msgspec
 
@@ -350,15 +352,58 @@ def parse_deployment(raw: bytes | str, *, source: str = "<string>", root: str = 
     try:
         deployment = msgspec.toml.decode(raw, type=Deployment)
     except msgspec.ValidationError as exc:
-        message, _, path = str(exc).rpartition(" - at `")
-        if path:
-            raise ConfigError(message, source=source, path=path.rstrip("`")) from None
-        raise ConfigError(str(exc), source=source) from None
+        message, at, path = str(exc).partition(" - at `")
+        path = path.rstrip("`") if at else "$"
+        raise ConfigError(_with_hint(message, path), source=source, path=path) from None
     except msgspec.DecodeError as exc:
         raise ConfigError(f"not valid TOML: {exc}", source=source) from None
     deployment = msgspec.structs.replace(deployment, root=root)
     _validate(deployment, source)
     return deployment
+
+
+_UNKNOWN_FIELD = re.compile(r"unknown field `([^`]*)`")
+_PATH_STEP = re.compile(r"\.([A-Za-z_][A-Za-z0-9_]*)|\[(\d+)\]")
+
+
+def _with_hint(message: str, path: str) -> str:
+    """``message``, and for an unknown field the known ones at that place (and the closest, if one is close)."""
+    unknown = _UNKNOWN_FIELD.search(message)
+    if unknown is None:
+        return message
+    known = [name for name in _fields_at(path) if not (path == "$" and name == "root")]  # root: set by the loader
+    if not known:
+        return message
+    close = difflib.get_close_matches(unknown.group(1), known, n=1)
+    guess = f"; did you mean `{close[0]}`?" if close else ""
+    return f"{message} (known here: {', '.join(known)}){guess}"
+
+
+def _fields_at(path: str) -> list[str]:
+    """The field names of the struct at ``path`` (``$``, ``$.kqml``, ``$.objects[1].readers[0]``…) of a deployment."""
+    kind: Any = Deployment
+    for name, _index in _PATH_STEP.findall(path):
+        kind = _struct_of(kind)
+        if kind is None:
+            return []
+        if name:
+            match = [f for f in msgspec.structs.fields(kind) if f.encode_name == name]
+            if not match:
+                return []
+            kind = match[0].type
+    kind = _struct_of(kind)
+    return [] if kind is None else [f.encode_name for f in msgspec.structs.fields(kind)]
+
+
+def _struct_of(kind: Any) -> Any:
+    """The Struct class behind an annotation (``X``, ``X | None``, ``tuple[X, ...]``), or ``None``."""
+    if isinstance(kind, type) and issubclass(kind, msgspec.Struct):
+        return kind
+    for arg in getattr(kind, "__args__", ()):
+        found = _struct_of(arg)
+        if found is not None:
+            return found
+    return None
 
 
 Fail = Callable[[str, str], NoReturn]

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import sys
 from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any
@@ -23,21 +24,43 @@ class Command:
     configure: Callable[[argparse.ArgumentParser], None]
     run: Callable[[argparse.Namespace], int]
     group_help: str = ""
+    examples: tuple[str, ...] = ()
+    """Command lines shown under the help's options (``roomsense …`` each)."""
+    extras: Callable[[argparse.Namespace, list[str]], None] | None = None
+    """Takes the words argparse did not place (e.g. ``NAME=VALUE`` after an option); without it they are an error."""
 
 
-def add_deployment_flag(parser: argparse.ArgumentParser, *, required: bool = False) -> None:
+def add_deployment_flag(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--deployment",
         "-d",
-        default=None if required else "deployments/smart-room",
-        required=required,
-        help="deployment folder or its deployment.toml (default: deployments/smart-room)",
+        metavar="FOLDER",
+        help=(
+            "deployment folder or its deployment.toml (default: $ROOMSENSE_DEPLOYMENT, else the nearest "
+            "deployment.toml in this folder or above, else ./deployments/smart-room)"
+        ),
     )
 
 
-def add_zenoh_flags(parser: argparse.ArgumentParser) -> None:
-    """The flags every zenoh-python example shares, overriding the deployment's ``[zenoh]``."""
+def tell(text: str) -> None:
+    """A line for the person at the terminal, on stderr (stdout stays for the command's output)."""
+    print(f"roomsense: {text}", file=sys.stderr, flush=True)
+
+
+AGENT_WAIT_S = 60.0
+"""How long an agent waits for its router by default before it gives up (``--wait``)."""
+
+
+def add_zenoh_flags(parser: argparse.ArgumentParser, *, wait_s: float = AGENT_WAIT_S) -> None:
+    """The flags every zenoh-python example shares, overriding the deployment's ``[zenoh]``, and ``--wait``."""
     group = parser.add_argument_group("zenoh")
+    group.add_argument(
+        "--wait",
+        type=float,
+        default=wait_s,
+        metavar="S",
+        help=f"wait up to S seconds for a router to answer (0: not at all; default {wait_s:g})",
+    )
     group.add_argument("--mode", choices=("client", "peer", "router"), help="zenoh session mode")
     group.add_argument("--connect", "-e", action="append", metavar="ENDPOINT", help="endpoint to connect to")
     group.add_argument("--listen", "-l", action="append", metavar="ENDPOINT", help="endpoint to listen on")
@@ -51,6 +74,9 @@ def zenoh_overrides(args: argparse.Namespace) -> dict[str, Any]:
         value = getattr(args, name, None)
         if value:
             overrides[key] = value
+    wait = getattr(args, "wait", None)
+    if wait is not None:
+        overrides["wait_s"] = max(0.0, wait)
     return overrides
 
 

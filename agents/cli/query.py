@@ -15,8 +15,9 @@ import zenoh
 
 from roomsense.agents.runtime import UsageError, open_session
 from roomsense.agents.runtime.deployment import load_deployment
+from roomsense.protocol.keys import Keys
 
-from .command import Command, add_deployment_flag, add_zenoh_flags, zenoh_overrides
+from .command import Command, add_deployment_flag, add_zenoh_flags, tell, zenoh_overrides
 
 
 def build_selector(prefix: str, area: str, path: str, params: list[str]) -> str:
@@ -37,7 +38,7 @@ def _configure(parser: argparse.ArgumentParser) -> None:
     add_deployment_flag(parser)
     parser.add_argument("--timeout", type=float, default=5.0, help="seconds to wait for replies (default 5)")
     parser.add_argument("--compact", action="store_true", help="one JSON document per line")
-    add_zenoh_flags(parser)
+    add_zenoh_flags(parser, wait_s=5.0)
 
 
 def _run(args: argparse.Namespace) -> int:
@@ -51,7 +52,7 @@ def _run(args: argparse.Namespace) -> int:
         selector = build_selector(prefix, args.area, args.path or "**", args.params)
     indent = None if args.compact else 2
     replies = errors = 0
-    with open_session(deployment, **zenoh_overrides(args)) as session:
+    with open_session(deployment, announce=tell, **zenoh_overrides(args)) as session:
         for reply in session.get(selector, timeout=args.timeout, consolidation=zenoh.ConsolidationMode.NONE):
             replies += 1
             if reply.ok is not None:
@@ -65,12 +66,57 @@ def _run(args: argparse.Namespace) -> int:
                 errors += 1
                 text = reply.err.payload.to_bytes().decode("utf-8", "replace")
                 print(f"roomsense query: error reply: {text}", file=sys.stderr)
-    if replies == 0:
-        print(f"roomsense query: no reply to {selector}", file=sys.stderr)
-        return 1
+        if replies == 0:
+            tell(_nobody_answered(session, deployment.keys, args.area, selector, args.timeout))
+            return 1
     return 1 if errors == replies else 0
 
 
+ANSWERING_AGENT = {"context": "context", "history": "history", "object": "object"}
+
+
+def _nobody_answered(session: zenoh.Session, keys: Keys, area: str, selector: str, timeout: float) -> str:
+    """Why ``selector`` got no reply, as far as the room's liveliness tokens tell."""
+    live = sorted(
+        str(reply.ok.key_expr).rpartition("/agents/")[2]
+        for reply in session.liveliness().get(keys.agent("*", "*"), timeout=min(timeout, 2.0))
+        if reply.ok is not None
+    )
+    kind = ANSWERING_AGENT[area]
+    answering = [token for token in live if token.startswith(f"{kind}/")]
+    if answering:
+        why = f"the {kind} agent ({', '.join(answering)}) is live but did not answer; is the key right?"
+    elif live:
+        why = f"no {kind} agent is live in {keys.prefix} (live: {', '.join(live)})"
+    else:
+        why = f"no agent at all is live in {keys.prefix}: is the room running (`roomsense up`)?"
+    return f"no reply to {selector} within {timeout:g} s: {why}"
+
+
+def _take_params(args: argparse.Namespace, extras: list[str]) -> None:
+    """``NAME=VALUE`` words that came after an option (``query -d X history … _time=…``) are parameters too."""
+    for word in extras:
+        if word.startswith("-"):
+            raise UsageError(f"unrecognized option {word!r} (see `roomsense query --help`)")
+        if not args.path and not args.params and "=" not in word:
+            args.path = word  # the key path came after an option too
+        else:
+            args.params.append(word)
+
+
 COMMANDS = [
-    Command(path=("query",), help="ask the context, history or object-state queryables", configure=_configure, run=_run)
+    Command(
+        path=("query",),
+        help="ask the context, history or object-state queryables",
+        configure=_configure,
+        run=_run,
+        extras=_take_params,
+        examples=(
+            "roomsense query context objects",
+            "roomsense query context nearest x=150 y=90 k=2",
+            "roomsense query history objects/stand/trajectory '_time=[now(-5m)..]'",
+            "roomsense query object stand since=0",
+            "roomsense query -d deployments/e-playground context tiles --compact",
+        ),
+    )
 ]

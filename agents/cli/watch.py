@@ -10,6 +10,7 @@ from __future__ import annotations
 import argparse
 import datetime as dt
 import logging
+import os
 import sys
 import threading
 import time
@@ -24,7 +25,7 @@ from roomsense.protocol import messages as m
 from roomsense.protocol.errors import DecodeError
 from roomsense.protocol.messages import AnyMessage
 
-from .command import Command, add_deployment_flag, add_zenoh_flags, zenoh_overrides
+from .command import Command, add_deployment_flag, add_zenoh_flags, tell, zenoh_overrides
 
 log = logging.getLogger(__name__)
 
@@ -82,12 +83,22 @@ def subject(message: Any) -> str:
     return "-"
 
 
+def short_seq(seq: int) -> str:
+    """A sequence number for the eye: ``#42``, or its last six digits (``#…760916``) when it is long.
+
+    Agents number from their start time in milliseconds, so the full numbers are 13 digits that differ
+    only at the end; the JSON (``roomsense watch --raw``, ``roomsense query``) has them whole.
+    """
+    text = str(seq)
+    return f"#{text}" if len(text) <= 7 else f"#…{text[-6:]}"
+
+
 def format_line(message: Any) -> str:
     """``time  subject  type  details`` for one message."""
     when = getattr(message, "time", 0.0) or time.time()
     kind = m.SCHEMAS.get(type(message), type(message).__name__)
     seq = getattr(message, "seq", None)
-    seq_text = f"#{seq}" if seq is not None else ""
+    seq_text = short_seq(seq) if seq is not None else ""
     return f"{_clock(when)}  {subject(message):<10} {kind:<16} {details(message)} {seq_text}".rstrip()
 
 
@@ -100,12 +111,16 @@ class LinePrinter:
         *,
         show: Callable[[Any], bool] | None = None,
         raw: bool = False,
+        on_closed: Callable[[], None] | None = None,
     ) -> None:
         self.out = out
         self.show = show
         self.raw = raw
+        self.on_closed = on_closed
         self.printed = 0
         self.bad = 0
+        self.closed = False
+        """The reader of the output went away (``roomsense watch | head``): nothing more is written."""
         self._lock = threading.Lock()
 
     def __call__(self, sample: zenoh.Sample) -> None:
@@ -131,9 +146,17 @@ class LinePrinter:
 
     def _write(self, line: str) -> None:
         with self._lock:
+            if self.closed:
+                return
+            try:
+                self.out.write(line + "\n")
+                self.out.flush()
+            except BrokenPipeError:
+                self.closed = True
+                if self.on_closed is not None:
+                    self.on_closed()
+                return
             self.printed += 1
-            self.out.write(line + "\n")
-            self.out.flush()
 
 
 def _configure(parser: argparse.ArgumentParser) -> None:
@@ -142,34 +165,62 @@ def _configure(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--no-poses", action="store_true", help="leave pose samples out")
     parser.add_argument("--raw", action="store_true", help="print payloads as they are")
     parser.add_argument("--duration", type=float, metavar="S", help="stop after S seconds")
-    add_zenoh_flags(parser)
+    add_zenoh_flags(parser, wait_s=5.0)
 
 
 def _run(args: argparse.Namespace) -> int:
     deployment = load_deployment(args.deployment)
     key = args.key or f"{deployment.keys.prefix}/**"
     show = (lambda message: not isinstance(message, m.Pose)) if args.no_poses else None
-    printer = LinePrinter(show=show, raw=args.raw)
     stop = threading.Event()
+    printer = LinePrinter(show=show, raw=args.raw, on_closed=stop.set)
     if args.duration is not None:
         timer = threading.Timer(args.duration, stop.set)
         timer.daemon = True
         timer.start()
     with (
-        open_session(deployment, **zenoh_overrides(args)) as session,
+        open_session(deployment, announce=tell, **zenoh_overrides(args)) as session,
         SampleWorker(printer) as worker,
         SampleWorker(printer.liveliness) as token_worker,
     ):
         subscriber = session.declare_subscriber(key, worker)
-        tokens = session.liveliness().declare_subscriber(deployment.keys.agents_all(), token_worker)
+        tokens = session.liveliness().declare_subscriber(deployment.keys.agent(), token_worker)
+        silence = threading.Timer(SILENCE_S, _say_if_silent, args=(printer, key))
+        silence.daemon = True
+        silence.start()
         try:
             run_until_signal(stop)
         finally:
+            silence.cancel()
             tokens.undeclare()
             subscriber.undeclare()
+    if printer.closed:  # the reader went away: end quietly, and let nothing flush into the closed pipe
+        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+        return 0
     if printer.bad:
-        print(f"roomsense watch: {printer.bad} payloads could not be decoded", file=sys.stderr)
+        tell(f"{printer.bad} payloads could not be decoded (see the log above)")
     return 0
 
 
-COMMANDS = [Command(path=("watch",), help="print the room's samples as they arrive", configure=_configure, run=_run)]
+SILENCE_S = 5.0
+
+
+def _say_if_silent(printer: LinePrinter, key: str) -> None:
+    if printer.printed == 0 and not printer.closed:
+        tell(f"nothing on {key} for {SILENCE_S:g} s: is the room running (`roomsense up`)? Still watching")
+
+
+COMMANDS = [
+    Command(
+        path=("watch",),
+        help="print the room's samples as they arrive",
+        configure=_configure,
+        run=_run,
+        examples=(
+            "roomsense watch",
+            "roomsense watch --no-poses",
+            "roomsense watch 'lab/smart-room/context/events' --duration 10",
+            "roomsense watch --raw | head",
+        ),
+    )
+]

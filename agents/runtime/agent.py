@@ -332,7 +332,8 @@ def run_agents(
             log.exception("%s agent %s stopped on an error", agent.kind, agent.agent_id)
             stop.set()
 
-    with stop_on_signals(stop), open_session(agents[0].deployment, **dict(overrides or {})) as session:
+    deployment = agents[0].deployment
+    with stop_on_signals(stop), open_session(deployment, announce=announce, **dict(overrides or {})) as session:
         started: list[Agent] = []
         threads: list[threading.Thread] = []
         try:

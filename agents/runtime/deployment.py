@@ -6,12 +6,26 @@ does the I/O around it, so the protocol package never opens a file.
 
 from __future__ import annotations
 
+import os
 from functools import lru_cache
 from pathlib import Path
 
 from roomsense.protocol.deployment import DEPLOYMENT_FILE, Deployment, inline_tag_map, parse_deployment, parse_tag_map
 from roomsense.protocol.errors import ConfigError
 from roomsense.protocol.messages import CarpetCell
+
+from .errors import UsageError
+
+ENVIRONMENT = "ROOMSENSE_DEPLOYMENT"
+DEMO = Path("deployments") / "smart-room"
+HOW_TO_GIVE = (
+    f"give one with -d FOLDER (a folder holding {DEPLOYMENT_FILE}, or the file), set {ENVIRONMENT}=FOLDER, "
+    f"or run the command inside a deployment's folder"
+)
+
+
+class DeploymentNotFound(UsageError):
+    """No deployment where one was looked for; the message says where it looked and how to give one."""
 
 
 def deployment_file(path: str | Path) -> Path:
@@ -20,14 +34,48 @@ def deployment_file(path: str | Path) -> Path:
     return path / DEPLOYMENT_FILE if path.is_dir() else path
 
 
-def load_deployment(path: str | Path) -> Deployment:
-    """Load and validate a deployment folder (or its ``deployment.toml``)."""
-    file = deployment_file(path)
+def locate_deployment(given: str | Path | None = None, *, cwd: Path | None = None) -> Path:
+    """The ``deployment.toml`` to use: ``given`` (a ``-d``), else ``$ROOMSENSE_DEPLOYMENT``, else the nearest
+    ``deployment.toml`` in the current folder or above it, else the demo's (``deployments/smart-room``) when the
+    current folder holds it. Raises :class:`DeploymentNotFound` naming where it looked.
+    """
+    here = Path.cwd() if cwd is None else cwd
+    if given is not None and str(given) != "":
+        file = deployment_file(given if Path(given).is_absolute() else here / given)
+        if not file.is_file():
+            raise DeploymentNotFound(f"{given}: no {DEPLOYMENT_FILE} there; {HOW_TO_GIVE}")
+        return file
+    from_environment = os.environ.get(ENVIRONMENT, "")
+    if from_environment:
+        file = deployment_file(from_environment)
+        if not file.is_file():
+            raise DeploymentNotFound(f"{ENVIRONMENT}={from_environment}: no {DEPLOYMENT_FILE} there; {HOW_TO_GIVE}")
+        return file
+    for folder in (here, *here.parents):
+        if (folder / DEPLOYMENT_FILE).is_file():
+            return folder / DEPLOYMENT_FILE
+    if (here / DEMO / DEPLOYMENT_FILE).is_file():
+        return here / DEMO / DEPLOYMENT_FILE
+    raise DeploymentNotFound(f"no deployment given and no {DEPLOYMENT_FILE} in {here} or above; {HOW_TO_GIVE}")
+
+
+def load_deployment(path: str | Path | None = None) -> Deployment:
+    """Load and validate a deployment folder (or its ``deployment.toml``); ``None`` looks for one (see
+    :func:`locate_deployment`)."""
+    file = locate_deployment(path)
     try:
         raw = file.read_bytes()
     except OSError as exc:
         raise ConfigError(f"cannot read deployment: {exc.strerror}", source=str(file)) from None
-    return parse_deployment(raw, source=str(file), root=str(file.parent))
+    return parse_deployment(raw, source=_shown(file), root=str(file.parent))
+
+
+def _shown(file: Path) -> str:
+    """The file as a person gave it: relative to the current folder when it lies below it."""
+    try:
+        return str(file.relative_to(Path.cwd()))
+    except ValueError:
+        return str(file)
 
 
 def read_tag_map(deployment: Deployment) -> dict[str, CarpetCell]:

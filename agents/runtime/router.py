@@ -12,6 +12,7 @@ from roomsense.protocol.deployment import Deployment
 
 from .errors import SessionError
 from .lifetime import run_until_signal
+from .session import zenoh_reason
 from .zenoh_config import router_config
 
 
@@ -26,8 +27,14 @@ def open_router(deployment: Deployment | None = None, *, listen: Sequence[str] |
     try:
         return zenoh.open(router_config(deployment, listen=listen))
     except Exception as exc:
-        endpoints = ", ".join(router_endpoints(deployment, listen=listen))
-        raise SessionError(f"cannot start the zenoh router on {endpoints}: {exc}") from exc
+        endpoints = ", ".join(f"`{endpoint}`" for endpoint in router_endpoints(deployment, listen=listen))
+        reason = zenoh_reason(exc)
+        if "Address already in use" in reason or "os error 98" in reason:
+            raise SessionError(
+                f"{endpoints} is taken (another room? use `--listen` for a router of this one, "
+                "or `--connect` to use the router that runs there)"
+            ) from None
+        raise SessionError(f"cannot start the zenoh router on {endpoints}: {reason}") from None
 
 
 def serve_router(

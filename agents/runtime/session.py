@@ -7,7 +7,10 @@ its encoding (``application/json;roomsense/<schema>``); query replies are JSON.
 
 from __future__ import annotations
 
-from collections.abc import Iterable
+import json
+import re
+import time
+from collections.abc import Callable, Iterable
 from pathlib import Path
 from typing import Any
 
@@ -24,16 +27,50 @@ from .zenoh_config import zenoh_config
 JSON_ENCODING = "application/json"
 
 
-def open_session(deployment: Deployment | None = None, **overrides: Any) -> zenoh.Session:
+def open_session(
+    deployment: Deployment | None = None,
+    *,
+    wait_s: float | None = 0.0,
+    announce: Callable[[str], None] | None = None,
+    **overrides: Any,
+) -> zenoh.Session:
     """Open a session for the deployment; the caller closes it (``with open_session(d) as session:``).
 
     ``overrides``: :func:`~.zenoh_config.zenoh_config`'s keywords (``mode``, ``connect``, ``listen``, ``config_file``).
+    When no router answers, it tries again for ``wait_s`` seconds (``None``: until one does), saying once
+    through ``announce`` what it waits for; then the :class:`SessionError` names the endpoints and the remedy.
     """
     conf = zenoh_config(deployment, **overrides)
-    try:
-        return zenoh.open(conf)
-    except Exception as exc:
-        raise SessionError(f"cannot open zenoh session: {exc}") from exc
+    deadline = None if wait_s is None else time.monotonic() + wait_s
+    said = False
+    while True:
+        try:
+            return zenoh.open(conf)
+        except Exception as exc:
+            reason = zenoh_reason(exc)
+            if "Unable to connect" not in reason:
+                raise SessionError(f"cannot open zenoh session: {reason}") from None
+            endpoints = ", ".join(json.loads(conf.get_json("connect/endpoints")))
+            if deadline is not None and time.monotonic() >= deadline:
+                waited = f" (waited {wait_s:g} s)" if wait_s else ""
+                raise SessionError(
+                    f"cannot open zenoh session: no router accepted it on {endpoints}{waited}. Is one running "
+                    "there (`roomsense up`, `roomsense router`), with this deployment's TLS and user/password "
+                    "settings? Give another with --connect, or wait for it with --wait SECONDS"
+                ) from None
+            if not said and announce is not None:
+                bound = "" if deadline is None else f" for up to {wait_s:g} s"
+                announce(f"waiting for a zenoh router on {endpoints}{bound} (Ctrl-C stops)")
+                said = True
+            time.sleep(0.5)
+
+
+_RUST_PLACE = re.compile(r"\s*\]?\s*at /\S+?\.rs:\d+\.?")
+
+
+def zenoh_reason(exc: BaseException) -> str:
+    """A Zenoh error's text without the Rust source places it carries (``at …/orchestrator.rs:447``)."""
+    return _RUST_PLACE.sub("", str(exc)).strip(" .]")
 
 
 # ---------------------------------------------------------------- publishing

@@ -125,3 +125,29 @@ def test_without_a_folder_paths_stay_as_named() -> None:
 )
 def test_resolve_url_resolves_only_relative_file_paths(url: str, resolved: str) -> None:
     assert deployment().resolve_url(url) == resolved
+
+
+@pytest.mark.parametrize(
+    ("text", "where", "hint"),
+    [
+        ("[kqm]\nport = 1\n", "d.toml: $: Object contains unknown field `kqm`", "did you mean `kqml`?"),
+        ("sitee = 1\n", "d.toml: $: Object contains unknown field `sitee`", "did you mean `site`?"),
+        ("[kqml]\nprt = 1\n", "d.toml: $.kqml: Object contains unknown field `prt`", "did you mean `port`?"),
+        (
+            '[[objects]]\nid = "x"\na = 1\nb = 2\nreaders = [{ id = "R1", offset = [0, 0], spek = "sim://" }]\n',
+            "d.toml: $.objects[0].readers[0]: Object contains unknown field `spek`",
+            "(known here: id, offset, spec); did you mean `spec`?",
+        ),
+    ],
+)
+def test_an_unknown_key_is_named_whole_with_its_place_and_the_known_ones(text: str, where: str, hint: str) -> None:
+    with pytest.raises(ConfigError) as caught:
+        parse_deployment('site = "lab"\nroom = "r"\n' + text, source="d.toml")
+    message = str(caught.value)
+    assert message.startswith(where) and message.endswith(hint), message
+    assert "root" not in message.partition("known here:")[2]
+
+
+def test_a_missing_top_level_key_is_named_whole() -> None:
+    with pytest.raises(ConfigError, match=r"^d.toml: \$: Object missing required field `site`$"):
+        parse_deployment('room = "r"\n', source="d.toml")
