@@ -60,6 +60,8 @@ class ZenohConfig(ConfigStruct, frozen=True):
     connect: tuple[str, ...] = ("tcp/127.0.0.1:7447",)
     listen: tuple[str, ...] = ()
     router_listen: tuple[str, ...] = ("tcp/127.0.0.1:7447",)
+    router_connect: tuple[str, ...] = ()
+    """Other routers the room's router connects to (a building's rooms link to its building router)."""
     multicast_scouting: bool = False
     config_file: str = ""
     tls: TlsConfig | None = None
@@ -172,6 +174,8 @@ class Carpet(ConfigStruct, frozen=True):
     pad_layouts: tuple[PadOverride, ...] = ()
     origin: Point = (0.0, 0.0)
     axis: Point = (1.0, 0.0)
+    room: str = ""
+    """The room the carpet lies in, in a building (a room's view of a building holds every carpet)."""
 
     @property
     def width(self) -> float:
@@ -354,7 +358,7 @@ def parse_deployment(raw: bytes | str, *, source: str = "<string>", root: str = 
     except msgspec.ValidationError as exc:
         message, at, path = str(exc).partition(" - at `")
         path = path.rstrip("`") if at else "$"
-        raise ConfigError(_with_hint(message, path), source=source, path=path) from None
+        raise ConfigError(with_hint(message, path), source=source, path=path) from None
     except msgspec.DecodeError as exc:
         raise ConfigError(f"not valid TOML: {exc}", source=source) from None
     deployment = msgspec.structs.replace(deployment, root=root)
@@ -366,12 +370,16 @@ _UNKNOWN_FIELD = re.compile(r"unknown field `([^`]*)`")
 _PATH_STEP = re.compile(r"\.([A-Za-z_][A-Za-z0-9_]*)|\[(\d+)\]")
 
 
-def _with_hint(message: str, path: str) -> str:
-    """``message``, and for an unknown field the known ones at that place (and the closest, if one is close)."""
+def with_hint(message: str, path: str, root: type[msgspec.Struct] | None = None) -> str:
+    """``message``, and for an unknown field the known ones at that place (and the closest, if one is close).
+
+    ``root`` is the struct the file decodes into (a :class:`Deployment` by default).
+    """
     unknown = _UNKNOWN_FIELD.search(message)
     if unknown is None:
         return message
-    known = [name for name in _fields_at(path) if not (path == "$" and name == "root")]  # root: set by the loader
+    fields = _fields_at(path, Deployment if root is None else root)
+    known = [name for name in fields if not (path == "$" and name == "root")]  # root: set by the loader
     if not known:
         return message
     close = difflib.get_close_matches(unknown.group(1), known, n=1)
@@ -379,9 +387,9 @@ def _with_hint(message: str, path: str) -> str:
     return f"{message} (known here: {', '.join(known)}){guess}"
 
 
-def _fields_at(path: str) -> list[str]:
-    """The field names of the struct at ``path`` (``$``, ``$.kqml``, ``$.objects[1].readers[0]``…) of a deployment."""
-    kind: Any = Deployment
+def _fields_at(path: str, root: type[msgspec.Struct]) -> list[str]:
+    """The field names of the struct at ``path`` (``$``, ``$.kqml``, ``$.objects[1].readers[0]``…) below ``root``."""
+    kind: Any = root
     for name, _index in _PATH_STEP.findall(path):
         kind = _struct_of(kind)
         if kind is None:
@@ -419,6 +427,12 @@ def _validate(d: Deployment, source: str) -> None:
             check_chunk(value, what)
         except KeyExprError as exc:
             fail(f"$.{what}", str(exc))
+    validate_settings(d, fail)
+    validate_contents(d, fail)
+
+
+def validate_settings(d: Deployment, fail: Fail) -> None:
+    """The deployment-wide settings (``[validation]``, ``[history]``); paths from the file's top (``$``)."""
     v = d.validation
     if v.max_payload_bytes < 1024:
         fail("$.validation.max_payload_bytes", f"must be >= 1024, got {v.max_payload_bytes}")
@@ -433,12 +447,20 @@ def _validate(d: Deployment, source: str) -> None:
         fail("$.history.spool_rows", f"must be >= 0, got {d.history.spool_rows}")
     if not d.history.health_check_s > 0:
         fail("$.history.health_check_s", f"must be > 0, got {d.history.health_check_s}")
-    _unique(fail, "$.carpets", [c.id for c in d.carpets])
-    _unique(fail, "$.objects", [o.id for o in d.objects])
-    _unique(fail, "$.zones", [z.id for z in d.zones])
-    carpet_ids = {c.id for c in d.carpets}
+
+
+def validate_contents(d: Deployment, fail: Fail, *, at: str = "$", carpet_ids: set[str] | None = None) -> None:
+    """What a room holds (carpets, tags, objects, zones, floors), its paths below ``at``.
+
+    ``carpet_ids`` are the carpets objects and tags may name (default: the deployment's own).
+    """
+    _unique(fail, f"{at}.carpets", [c.id for c in d.carpets])
+    _unique(fail, f"{at}.objects", [o.id for o in d.objects])
+    _unique(fail, f"{at}.zones", [z.id for z in d.zones])
+    carpet_ids = {c.id for c in d.carpets} if carpet_ids is None else carpet_ids
+    room = at
     for i, c in enumerate(d.carpets):
-        at = f"$.carpets[{i}]"
+        at = f"{room}.carpets[{i}]"
         for name in ("pad_width", "pad_height", "tag_width", "tag_height"):
             if getattr(c, name) <= 0:
                 fail(f"{at}.{name}", f"must be > 0, got {getattr(c, name)}")
@@ -456,9 +478,9 @@ def _validate(d: Deployment, source: str) -> None:
                 fail(f"{at}.pad_layouts[{j}]", f"pad ({override.m}, {override.n}) is outside the carpet")
     for i, t in enumerate(d.tags):
         if t.carpet and t.carpet not in carpet_ids:
-            fail(f"$.tags[{i}].carpet", f"no carpet {t.carpet!r}")
+            fail(f"{room}.tags[{i}].carpet", f"no carpet {t.carpet!r}")
     for i, o in enumerate(d.objects):
-        at = f"$.objects[{i}]"
+        at = f"{room}.objects[{i}]"
         try:
             check_chunk(o.id, "object id")
         except KeyExprError as exc:
@@ -479,10 +501,10 @@ def _validate(d: Deployment, source: str) -> None:
             fail(f"{at}.carpet", f"no carpet {o.carpet!r} (known: {', '.join(sorted(carpet_ids))})")
     for i, z in enumerate(d.zones):
         if len(z.polygon) < 3:
-            fail(f"$.zones[{i}].polygon", f"a zone needs at least 3 corners, got {len(z.polygon)}")
-    _unique(fail, "$.floors", [f.id for f in d.floors])
+            fail(f"{room}.zones[{i}].polygon", f"a zone needs at least 3 corners, got {len(z.polygon)}")
+    _unique(fail, f"{room}.floors", [f.id for f in d.floors])
     for i, f in enumerate(d.floors):
-        validate_floor(f, f"$.floors[{i}]", fail)
+        validate_floor(f, f"{room}.floors[{i}]", fail)
 
 
 def _unique(fail: Fail, path: str, ids: list[str]) -> None:

@@ -10,6 +10,7 @@ import os
 from functools import lru_cache
 from pathlib import Path
 
+from roomsense.protocol.building import BUILDING_ROOM, Building, is_building, parse_building, single_room_building
 from roomsense.protocol.deployment import DEPLOYMENT_FILE, Deployment, inline_tag_map, parse_deployment, parse_tag_map
 from roomsense.protocol.errors import ConfigError
 from roomsense.protocol.messages import CarpetCell
@@ -59,15 +60,48 @@ def locate_deployment(given: str | Path | None = None, *, cwd: Path | None = Non
     raise DeploymentNotFound(f"no deployment given and no {DEPLOYMENT_FILE} in {here} or above; {HOW_TO_GIVE}")
 
 
-def load_deployment(path: str | Path | None = None) -> Deployment:
+def load_deployment(
+    path: str | Path | None = None, *, room: str | None = None, object_id: str | None = None
+) -> Deployment:
     """Load and validate a deployment folder (or its ``deployment.toml``); ``None`` looks for one (see
-    :func:`locate_deployment`)."""
+    :func:`locate_deployment`).
+
+    A building's file gives the view of one of its rooms: ``room``, else the room that lists ``object_id``,
+    else its only room; ``room="building"`` gives the building-wide view (:meth:`Building.site_view`).
+    """
+    file, raw = _read(path)
+    if not is_building(raw):
+        deployment = parse_deployment(raw, source=_shown(file), root=str(file.parent))
+        if room not in (None, "", deployment.room):
+            raise UsageError(f"{_shown(file)} is the deployment of room {deployment.room!r}, not of {room!r}")
+        return deployment
+    building = parse_building(raw, source=_shown(file), root=str(file.parent))
+    if not room and object_id:
+        room = building.room_of_object(object_id)
+    if not room:
+        if len(building.rooms) != 1:
+            raise UsageError(
+                f"{_shown(file)} is a building of {len(building.rooms)} rooms ({', '.join(building.room_ids)}): "
+                "say which with --room ROOM"
+            )
+        room = building.rooms[0].id
+    return building.site_view() if room == BUILDING_ROOM else building.room(room)
+
+
+def load_building(path: str | Path | None = None) -> Building:
+    """Load and validate a building's deployment; a single room's is read as a building of that one room."""
+    file, raw = _read(path)
+    if is_building(raw):
+        return parse_building(raw, source=_shown(file), root=str(file.parent))
+    return single_room_building(parse_deployment(raw, source=_shown(file), root=str(file.parent)))
+
+
+def _read(path: str | Path | None) -> tuple[Path, bytes]:
     file = locate_deployment(path)
     try:
-        raw = file.read_bytes()
+        return file, file.read_bytes()
     except OSError as exc:
         raise ConfigError(f"cannot read deployment: {exc.strerror}", source=str(file)) from None
-    return parse_deployment(raw, source=_shown(file), root=str(file.parent))
 
 
 def _shown(file: Path) -> str:

@@ -101,8 +101,12 @@ def zenoh_config(
 
 
 def router_config(deployment: Deployment | None = None, *, listen: Sequence[str] | None = None) -> zenoh.Config:
-    """The room router's config: mode ``router`` on ``zenoh.router_listen`` (or ``listen``), connecting nowhere."""
+    """The room router's config: mode ``router`` on ``zenoh.router_listen`` (or ``listen``), connecting to the
+    routers of ``zenoh.router_connect`` (none in a single room; a building's router for a building's room)."""
     settings = deployment.zenoh if deployment is not None else ZenohConfig()
     return zenoh_config(
-        deployment, mode="router", connect=[], listen=list(settings.router_listen if listen is None else listen)
+        deployment,
+        mode="router",
+        connect=list(settings.router_connect),
+        listen=list(settings.router_listen if listen is None else listen),
     )
