@@ -11,6 +11,11 @@
 ``<prefix>/location/…``            terminals' tag lists and estimates
 ``<prefix>/agents/<kind>/<id>``    liveliness tokens
 ================================  =========================================
+
+A building's agents that see every room (one history store for the building, the building's context)
+use site-wide keys: :meth:`Keys.site_wide` makes the prefix ``<site>/*``, so every key it builds matches
+every room, and :meth:`Keys.relative`, :meth:`Keys.object_stream` and :meth:`Keys.room_of` read the room
+of a concrete key.
 """
 
 from __future__ import annotations
@@ -32,22 +37,44 @@ def check_chunk(value: str, what: str) -> str:
 
 @dataclass(frozen=True, slots=True)
 class Keys:
-    """Key builders for one deployment prefix (``<site>/<room>``)."""
+    """Key builders for one deployment prefix (``<site>/<room>``, or ``<site>/*`` for every room of a site)."""
 
     prefix: str
     _objects_head: str = field(init=False, repr=False, compare=False)
+    _site_head: str = field(init=False, repr=False, compare=False)
 
     def __post_init__(self) -> None:
         parts = self.prefix.split("/")
         if len(parts) != 2:
             raise KeyExprError(f"prefix {self.prefix!r} must be '<site>/<room>'")
-        for part, what in zip(parts, ("site", "room"), strict=True):
-            check_chunk(part, what)
+        check_chunk(parts[0], "site")
+        if parts[1] != "*":
+            check_chunk(parts[1], "room")
         object.__setattr__(self, "_objects_head", f"{self.prefix}/objects/")
+        object.__setattr__(self, "_site_head", f"{parts[0]}/")
 
     @classmethod
     def of(cls, site: str, room: str) -> Keys:
         return cls(f"{site}/{room}")
+
+    @classmethod
+    def site_wide(cls, site: str) -> Keys:
+        """Keys that match every room of ``site`` (``<site>/*/…``)."""
+        return cls(f"{site}/*")
+
+    @property
+    def site_wide_scope(self) -> bool:
+        """Whether these keys match every room (``<site>/*``) rather than one."""
+        return self.prefix.endswith("/*")
+
+    def room_of(self, key: str) -> str | None:
+        """The room chunk of a concrete key of this site (``lab/hall/objects/x/pose`` → ``hall``), or ``None``."""
+        if not key.startswith(self._site_head):
+            return None
+        room, sep, _ = key[len(self._site_head) :].partition("/")
+        if not sep or not room or (not self.site_wide_scope and f"{self._site_head}{room}" != self.prefix):
+            return None
+        return room
 
     # objects
     def object_pose(self, object_id: str = "*") -> str:
@@ -96,7 +123,13 @@ class Keys:
 
     # parsing
     def relative(self, key: str) -> list[str]:
-        """The chunks of ``key`` after the prefix; raises if ``key`` is not under it."""
+        """The chunks of ``key`` after the prefix (after ``<site>/<room>`` for site-wide keys); raises if ``key``
+        is not under it."""
+        if self.site_wide_scope:
+            room = self.room_of(key)
+            if room is None:
+                raise KeyExprError(f"key {key!r} is not under prefix {self.prefix!r}")
+            return key[len(self._site_head) + len(room) + 1 :].split("/")
         head = self.prefix + "/"
         if not key.startswith(head):
             raise KeyExprError(f"key {key!r} is not under prefix {self.prefix!r}")
@@ -108,9 +141,16 @@ class Keys:
         The ingest paths' test, made for speed: one prefix comparison and one split, no exception.
         """
         head = self._objects_head
-        if not key.startswith(head):
+        if key.startswith(head):
+            rest = key[len(head) :]
+        elif self.site_wide_scope and key.startswith(self._site_head):
+            room, _, rest = key[len(self._site_head) :].partition("/")
+            if not room or not rest.startswith("objects/"):
+                return None
+            rest = rest[len("objects/") :]
+        else:
             return None
-        object_id, sep, stream = key[len(head) :].partition("/")
+        object_id, sep, stream = rest.partition("/")
         if not sep or not object_id or not stream or "/" in stream:
             return None
         return object_id, stream
