@@ -3,7 +3,7 @@ VENV := .venv
 PY := $(VENV)/bin/python
 STAMP := $(VENV)/.installed
 
-.PHONY: run test lint typecheck bench clean
+.PHONY: run test soak lint typecheck bench clean
 
 $(STAMP): pyproject.toml setup.py
 	test -x $(PY) || $(PYTHON) -m venv $(VENV)
@@ -16,6 +16,11 @@ run: $(STAMP)
 
 test: $(STAMP)
 	$(VENV)/bin/pytest
+
+# The soak of a whole room (20 object agents, kill -9 of the stores, a router restart), left out of `make test`.
+# ROOMSENSE_SOAK_S sets its length in seconds after the room is up (default 60; .ci/run runs 20).
+soak: $(STAMP)
+	$(VENV)/bin/pytest tests/soak -m soak
 
 lint: $(STAMP)
 	$(VENV)/bin/ruff check .

@@ -11,6 +11,15 @@
 Patterns and facts are tuples or KQML text. ``sorry`` answers become ``None`` / ``False`` / ``[]``;
 an ``error`` answer raises :class:`~roomsense.kqml.errors.RemoteError`. Messages that answer
 nothing of ours (asks forwarded to us by other agents) arrive on :attr:`KqmlClient.incoming`.
+
+With ``reconnect=True`` a lost connection (the facilitator restarted, the network failed) is
+opened again with backoff (0.05 s doubling to 0.5 s), the name registered again and every live
+subscription sent again, so its updates go on; this is said through ``on_status``. A request
+whose answer was on its way when the connection was lost fails with
+:class:`~roomsense.kqml.errors.TransportError`; sends wait up to ``timeout`` for the connection to
+be back. When it is not back within ``reconnect_timeout`` seconds, the client gives up: its
+subscriptions and requests raise :class:`~roomsense.kqml.errors.TransportError`. Without
+``reconnect``, they raise it as soon as the connection is lost.
 """
 
 from __future__ import annotations
@@ -19,11 +28,11 @@ import asyncio
 import contextlib
 import itertools
 import logging
-from collections.abc import AsyncIterator
+from collections.abc import AsyncIterator, Callable
 from typing import Any
 
 from . import auth
-from .errors import AuthenticationFailed, KqmlSyntaxError, MalformedMessage, RemoteError, TransportError
+from .errors import AuthenticationFailed, KqmlError, KqmlSyntaxError, MalformedMessage, RemoteError, TransportError
 from .message import Performative
 from .syntax import DEFAULT_MAX_DEPTH, DEFAULT_MAX_MESSAGE_BYTES, KString, Parser, loads
 
@@ -31,7 +40,19 @@ __all__ = ["KqmlClient", "Subscription"]
 
 log = logging.getLogger(__name__)
 
-_CLOSED = object()
+RECONNECT_MIN_S = 0.05
+RECONNECT_MAX_S = 0.5
+"""Backoff between reconnection attempts: the facilitator is found within half a second of being back."""
+
+
+class _Ended:
+    """Put on a waiter's queue when its connection ends: ``reason`` None when the client was closed."""
+
+    def __init__(self, reason: str | None) -> None:
+        self.reason = reason
+
+
+_CLOSED = _Ended(None)
 
 
 def _expr(value: Any) -> Any:
@@ -43,7 +64,11 @@ def _comment(message: Performative) -> str:
 
 
 class Subscription:
-    """Answers of one ``subscribe``: iterate for the current answer and every change (None = sorry)."""
+    """Answers of one ``subscribe``: iterate for the current answer and every change (None = sorry).
+
+    Iteration ends when the subscription is cancelled or the client closed; it raises
+    :class:`~roomsense.kqml.errors.TransportError` when the connection is lost for good.
+    """
 
     def __init__(self, client: KqmlClient, reply_with: str, queue: asyncio.Queue[Any]) -> None:
         self._client = client
@@ -54,12 +79,29 @@ class Subscription:
     def __aiter__(self) -> Subscription:
         return self
 
-    async def __anext__(self) -> Any:
+    async def message(self, timeout: float | None = None) -> Performative | None:
+        """The next message answering the subscription as it came (``tell``, ``sorry``, ``error``); None at its end."""
         if self._done:
-            raise StopAsyncIteration
-        message = await self._queue.get()
-        if message is _CLOSED:
-            self._done = True
+            return None
+        async with asyncio.timeout(timeout):
+            message = await self._queue.get()
+        if isinstance(message, _Ended):
+            self._end()
+            if message.reason is not None:
+                raise TransportError(message.reason)
+            return None
+        if message.name == "error":  # the subscription was refused: nothing more comes, nothing to send again
+            self._end()
+        return message
+
+    def _end(self) -> None:
+        self._done = True
+        self._client._waiters.pop(self.reply_with, None)
+        self._client._standing.pop(self.reply_with, None)
+
+    async def __anext__(self) -> Any:
+        message = await self.message()
+        if message is None:
             raise StopAsyncIteration
         if message.name == "error":
             raise RemoteError(_comment(message), message)
@@ -75,10 +117,10 @@ class Subscription:
         """Send ``discard`` for this subscription and stop iterating."""
         if self._done:
             return
-        self._done = True
-        self._client._waiters.pop(self.reply_with, None)
-        if not self._client.closed:
-            await self._client.send(Performative("discard", [(":in-reply-to", self.reply_with)]))
+        self._end()
+        if self._client.connected:
+            with contextlib.suppress(TransportError):
+                await self._client.send(Performative("discard", [(":in-reply-to", self.reply_with)]))
 
     async def __aenter__(self) -> Subscription:
         return self
@@ -87,8 +129,17 @@ class Subscription:
         await self.cancel()
 
 
+def _log_status(text: str) -> None:
+    log.warning("%s", text)
+
+
 class KqmlClient:
-    """One connection to a facilitator; safe to use from many tasks of one event loop."""
+    """One connection to a facilitator; safe to use from many tasks of one event loop.
+
+    ``reconnect``: open the connection again when it is lost and resubscribe (see the module's
+    docstring), for up to ``reconnect_timeout`` seconds; ``on_status`` hears about losses,
+    reconnections and giving up, one line each (default: the log, as warnings).
+    """
 
     def __init__(
         self,
@@ -101,6 +152,9 @@ class KqmlClient:
         timeout: float = 10.0,
         max_message_bytes: int = DEFAULT_MAX_MESSAGE_BYTES,
         max_depth: int = DEFAULT_MAX_DEPTH,
+        reconnect: bool = False,
+        reconnect_timeout: float = 60.0,
+        on_status: Callable[[str], None] = _log_status,
     ) -> None:
         self.host = host
         self.port = port
@@ -108,55 +162,88 @@ class KqmlClient:
         self.receiver = receiver
         self.secret = secret
         self.timeout = timeout
+        self.reconnect = reconnect
+        self.reconnect_timeout = reconnect_timeout
+        self.on_status = on_status
+        self.reconnects = 0
+        """How many times the connection was opened again."""
         self.incoming: asyncio.Queue[Performative] = asyncio.Queue(maxsize=10000)
         self.incoming_dropped = 0
-        self._parser = Parser(max_message_bytes=max_message_bytes, max_depth=max_depth)
+        self._max_message_bytes = max_message_bytes
+        self._max_depth = max_depth
+        self._parser = self._new_parser()
         self._reader: asyncio.StreamReader | None = None
         self._writer: asyncio.StreamWriter | None = None
         self._read_task: asyncio.Task[None] | None = None
         self._waiters: dict[str, asyncio.Queue[Any]] = {}
+        self._standing: dict[str, Performative] = {}
         self._backlog: list[Performative] = []
         self._ids = itertools.count(1)
+        self._connected = asyncio.Event()
         self._closed = False
+        self._closing = False
 
     # ------------------------------------------------------------ connection
 
     @property
+    def address(self) -> str:
+        return f"{self.host}:{self.port}"
+
+    @property
     def closed(self) -> bool:
+        """Closed by :meth:`close`, or lost for good."""
         return self._closed
 
+    @property
+    def connected(self) -> bool:
+        """Connected now (False while it reconnects)."""
+        return self._connected.is_set() and not self._closed
+
+    def _new_parser(self) -> Parser:
+        return Parser(max_message_bytes=self._max_message_bytes, max_depth=self._max_depth)
+
     async def connect(self) -> None:
+        """Open the connection (authenticate, register); a failure here is never retried."""
+        await self._establish(self.timeout)
+        self._connected.set()
+        self._read_task = asyncio.get_running_loop().create_task(self._run())
+
+    async def _establish(self, timeout: float) -> None:
+        """Open a connection, answer the challenge and register; what else came meanwhile waits in the backlog."""
+        self._parser = self._new_parser()
+        self._backlog = []
         try:
-            async with asyncio.timeout(self.timeout):
+            async with asyncio.timeout(timeout):
                 self._reader, self._writer = await asyncio.open_connection(self.host, self.port)
         except (OSError, TimeoutError) as exc:
-            raise TransportError(f"cannot connect to {self.host}:{self.port}: {exc}") from exc
-        if self.secret is not None:
-            try:
+            raise TransportError(f"cannot connect to {self.address}: {exc or type(exc).__name__}") from exc
+        try:
+            if self.secret is not None:
                 await self._handshake()
-            except BaseException:
-                await self.close()
-                raise
-        self._read_task = asyncio.get_running_loop().create_task(self._read_loop())
-        for message in self._backlog:
-            self._route(message)
-        self._backlog.clear()
-        if self.name is not None:
-            reply = await self.request(Performative("register", [(":name", self.name)]), receiver=None)
-            if reply.name == "error":
-                await self.close()
-                raise RemoteError(_comment(reply), reply)
+            if self.name is not None:
+                await self._register(timeout)
+        except BaseException:
+            self._drop_connection()
+            raise
+
+    def _drop_connection(self) -> None:
+        writer, self._writer, self._reader = self._writer, None, None
+        if writer is not None:
+            writer.close()
+
+    async def _read_more(self) -> None:
+        assert self._reader is not None
+        data = await self._reader.read(1 << 16)
+        if not data:
+            raise TransportError(f"the facilitator at {self.address} closed the connection")
+        for item in self._parser.feed(data):
+            if not isinstance(item, KqmlSyntaxError):
+                with contextlib.suppress(MalformedMessage):
+                    self._backlog.append(Performative.from_expr(item))
 
     async def _read_one(self) -> Performative:
-        assert self._reader is not None
         while not self._backlog:
-            data = await self._reader.read(1 << 16)
-            if not data:
-                raise TransportError("the facilitator closed the connection")
-            for item in self._parser.feed(data):
-                if not isinstance(item, KqmlSyntaxError):
-                    with contextlib.suppress(MalformedMessage):
-                        self._backlog.append(Performative.from_expr(item))
+            await self._read_more()
         return self._backlog.pop(0)
 
     async def _handshake(self) -> None:
@@ -165,57 +252,141 @@ class KqmlClient:
             challenge = await self._read_one()
             if challenge.name != "challenge":
                 raise AuthenticationFailed(f"expected a challenge, got {challenge}")
-            await self._write(auth.answer(challenge, self.secret).encode())
+            await self._write_now(auth.answer(challenge, self.secret).encode())
             reply = await self._read_one()
         if reply.name != "reply":
             raise AuthenticationFailed(_comment(reply))
 
+    async def _register(self, timeout: float) -> None:
+        assert self.name is not None
+        reply_with = f"{self.name}-{next(self._ids)}"
+        message = Performative("register", [(":name", self.name), (":reply-with", reply_with), (":sender", self.name)])
+        await self._write_now(message.encode())
+        async with asyncio.timeout(timeout):
+            seen = 0
+            while True:
+                while seen < len(self._backlog):
+                    reply = self._backlog[seen]
+                    if str(reply.get("in-reply-to")) == reply_with:
+                        del self._backlog[seen]
+                        if reply.name == "error":
+                            raise RemoteError(_comment(reply), reply)
+                        return
+                    seen += 1
+                await self._read_more()
+
     async def close(self) -> None:
-        if self._closed:
+        if self._closing:
             return
+        self._closing = True
         self._closed = True
-        if self._writer is not None:
-            self._writer.close()
+        writer = self._writer
+        self._drop_connection()
+        if writer is not None:
             with contextlib.suppress(Exception):
-                await self._writer.wait_closed()
+                await writer.wait_closed()
         if self._read_task is not None:
             self._read_task.cancel()
             with contextlib.suppress(asyncio.CancelledError, Exception):
                 await self._read_task
-        self._fail_waiters()
+        self._end_waiters(_CLOSED, standing=True)
+        self._connected.set()  # senders waiting for a reconnection learn that it is closed
 
     async def __aenter__(self) -> KqmlClient:
-        await self.connect()
+        try:
+            await self.connect()
+        except BaseException:
+            await self.close()
+            raise
         return self
 
     async def __aexit__(self, *exc: object) -> None:
         await self.close()
 
-    def _fail_waiters(self) -> None:
-        for queue in self._waiters.values():
-            queue.put_nowait(_CLOSED)
-        self._waiters.clear()
+    def _end_waiters(self, ended: _Ended, *, standing: bool) -> None:
+        """Tell waiting requests (and, with ``standing``, subscriptions too) that their connection ended."""
+        for reply_with in list(self._waiters):
+            if standing or reply_with not in self._standing:
+                self._waiters.pop(reply_with).put_nowait(ended)
 
-    async def _read_loop(self) -> None:
-        assert self._reader is not None
+    async def _run(self) -> None:
+        """Read and route until the connection ends; then reconnect (or give up) and read on."""
+        while True:
+            reason = await self._read_connection()
+            if self._closing:
+                return
+            self._connected.clear()
+            self._drop_connection()
+            lost = f"connection to the facilitator at {self.address} lost ({reason})"
+            self._end_waiters(_Ended(f"{lost} before the answer"), standing=False)
+            if not self.reconnect:
+                self._give_up(lost)
+                return
+            self.on_status(f"{lost}; reconnecting for up to {self.reconnect_timeout:g} s")
+            failure = await self._reconnect()
+            if failure is not None:
+                self._give_up(f"{lost} and not back within {self.reconnect_timeout:g} s: {failure}")
+                return
+
+    async def _read_connection(self) -> str:
+        """Route what the connection brings until it ends; returns why it ended."""
         try:
             while True:
-                data = await self._reader.read(1 << 16)
-                if not data:
-                    break
-                for item in self._parser.feed(data):
-                    if isinstance(item, KqmlSyntaxError):
-                        log.warning("unreadable message from %s:%d: %s", self.host, self.port, item)
-                        continue
-                    try:
-                        self._route(Performative.from_expr(item))
-                    except MalformedMessage as exc:
-                        log.warning("malformed message from %s:%d: %s", self.host, self.port, exc)
+                for message in self._backlog:
+                    self._route(message)
+                self._backlog.clear()
+                if self._reader is None:
+                    return "closed"
+                await self._read_more()
+        except TransportError as exc:
+            return str(exc).removeprefix(f"the facilitator at {self.address} ")
         except (ConnectionError, OSError) as exc:
-            log.info("connection to %s:%d lost: %s", self.host, self.port, exc)
-        finally:
-            self._closed = True
-            self._fail_waiters()
+            return str(exc) or type(exc).__name__
+
+    async def _reconnect(self) -> str | None:
+        """Open the connection again with backoff and resubscribe; None when done, else the last failure."""
+        loop = asyncio.get_running_loop()
+        started = loop.time()
+        delay = RECONNECT_MIN_S
+        while True:
+            await asyncio.sleep(delay)
+            if self._closing:
+                return "the client was closed"
+            left = self.reconnect_timeout - (loop.time() - started)
+            try:
+                if left <= 0:
+                    raise TransportError("no time left")
+                await self._establish(min(self.timeout, left))
+                await self._resubscribe()
+            except (KqmlError, OSError) as exc:
+                self._drop_connection()
+                if loop.time() - started + delay >= self.reconnect_timeout:
+                    return str(exc)
+                delay = min(delay * 2, RECONNECT_MAX_S)
+                continue
+            self.reconnects += 1
+            self._connected.set()
+            count = len(self._standing)
+            self.on_status(
+                f"reconnected to the facilitator at {self.address} after {loop.time() - started:.1f} s;"
+                f" resubscribed {count} subscription{'' if count == 1 else 's'}"
+            )
+            return None
+
+    async def _resubscribe(self) -> None:
+        """Send every standing message again, also those made while this ran; nothing awaits after the last."""
+        sent: set[str] = set()
+        while pending := [(key, message) for key, message in self._standing.items() if key not in sent]:
+            for key, message in pending:
+                await self._write_now(message.encode())
+                sent.add(key)
+
+    def _give_up(self, reason: str) -> None:
+        self._closed = True
+        if self.reconnect or self._standing:
+            self.on_status(reason)
+        self._end_waiters(_Ended(reason), standing=True)
+        self._connected.set()  # senders waiting for a reconnection learn that it is over
 
     def _route(self, message: Performative) -> None:
         in_reply_to = message.get("in-reply-to")
@@ -233,14 +404,28 @@ class KqmlClient:
 
     # ------------------------------------------------------------ sending
 
-    async def _write(self, data: bytes) -> None:
-        if self._writer is None or self._closed:
-            raise TransportError("not connected")
+    async def _write_now(self, data: bytes) -> None:
+        writer = self._writer
+        if writer is None:
+            raise TransportError(f"not connected to {self.address}")
         try:
-            self._writer.write(data)
-            await self._writer.drain()
+            writer.write(data)
+            await writer.drain()
         except (ConnectionError, OSError) as exc:
-            raise TransportError(f"send to {self.host}:{self.port} failed: {exc}") from exc
+            raise TransportError(f"send to {self.address} failed: {exc}") from exc
+
+    async def _write(self, data: bytes) -> None:
+        if not self._connected.is_set() and not self._closed and self.reconnect:
+            try:
+                async with asyncio.timeout(self.timeout):
+                    await self._connected.wait()
+            except TimeoutError:
+                raise TransportError(
+                    f"not connected to {self.address}: still reconnecting after {self.timeout:g} s"
+                ) from None
+        if self._closed or not self._connected.is_set():
+            raise TransportError(f"not connected to {self.address}")
+        await self._write_now(data)
 
     async def send(self, message: Performative) -> None:
         """Send without waiting for anything (fills in :sender)."""
@@ -277,8 +462,8 @@ class KqmlClient:
                 reply = await queue.get()
         finally:
             self._waiters.pop(reply_with, None)
-        if reply is _CLOSED:
-            raise TransportError("connection closed before the answer")
+        if isinstance(reply, _Ended):
+            raise TransportError(reply.reason or "the client was closed before the answer")
         return reply
 
     async def replies(
@@ -291,8 +476,8 @@ class KqmlClient:
             while True:
                 async with asyncio.timeout(self.timeout):
                     reply = await queue.get()
-                if reply is _CLOSED:
-                    raise TransportError("connection closed before the last answer")
+                if isinstance(reply, _Ended):
+                    raise TransportError(reply.reason or "the client was closed before the last answer")
                 yield reply
                 if reply.name in until or reply.name in ("error", "sorry"):
                     return
@@ -337,12 +522,38 @@ class KqmlClient:
         """Subscribe to an ask; iterate the result for the immediate answer and every change."""
         inner = Performative(ask, [(":content", _expr(pattern))])
         message = Performative("subscribe", [(":content", inner.to_expr())])
-        reply_with, queue = self._prepare(message, receiver or self.receiver)
-        try:
-            await self.send(message)
-        except BaseException:
+        if message.get("receiver") is None and (receiver or self.receiver) is not None:
+            message.set("receiver", receiver or self.receiver)
+        return await self.standing(message)
+
+    async def standing(self, message: Performative) -> Subscription:
+        """Send a message whose answers keep coming (a ``subscribe`` as it is) and follow its answers.
+
+        Its ``:reply-with`` is kept (one is made up when it has none); with ``reconnect`` the
+        message is sent again after every reconnection, so its answers go on.
+        """
+        if self.name is not None and message.get("sender") is None:
+            message.set("sender", self.name)
+        if message.get("reply-with") is None:
+            message.set("reply-with", f"{self.name or 'client'}-{next(self._ids)}")
+        reply_with = str(message.get("reply-with"))
+        queue: asyncio.Queue[Any] = asyncio.Queue()
+        self._waiters[reply_with] = queue
+        if self._closed:
             self._waiters.pop(reply_with, None)
-            raise
+            raise TransportError(f"not connected to {self.address}")
+        self._standing[reply_with] = message
+        try:
+            if self.connected:
+                await self._write_now(message.encode())
+            elif not self.reconnect:
+                raise TransportError(f"not connected to {self.address}")
+        except TransportError:
+            if not self.reconnect:
+                self._waiters.pop(reply_with, None)
+                self._standing.pop(reply_with, None)
+                raise
+            # The connection is being lost: the reconnection sends the message again.
         return Subscription(self, reply_with, queue)
 
     async def _assert(self, verb: str, fact: Any, receiver: str | None) -> None:

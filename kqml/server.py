@@ -6,7 +6,8 @@ Transport only moves bytes: each connection feeds its bytes to its own increment
 * every outgoing message is serialized by this package (never echoed bytes), so a peer only ever
   receives well-formed KQML;
 * a connection's unsent output is bounded (``send_buffer_limit`` bytes): a subscriber that does
-  not read gets one ``error`` and is dropped (logged), the others never wait for it;
+  not read is dropped (logged, counted): its connection is reset, so what it left unread is freed
+  at once, in this process and in the kernel, and the others never wait for it;
 * a malformed message is answered with ``error`` and skipped; a message left open for
   ``partial_timeout`` seconds is discarded with an ``error``; a connection that neither registered
   nor subscribed and sent nothing for ``idle_timeout`` seconds is closed;
@@ -22,6 +23,8 @@ import contextlib
 import ipaddress
 import itertools
 import logging
+import socket
+import struct
 import threading
 from collections.abc import Coroutine
 from dataclasses import dataclass, replace
@@ -140,22 +143,31 @@ class Connection:
     def _drop_slow(self) -> None:
         self._server.stats.dropped_slow += 1
         log.warning(
-            "dropping %s (%s): %d bytes unsent, past the %d-byte send limit",
+            "dropping %s (%s): %d bytes unsent, past the %d-byte send limit; its connection is reset",
             self.name,
             self.peer_address,
             self._transport.get_write_buffer_size(),
             self._server.config.send_buffer_limit,
         )
-        error = Performative("error", [(":sender", self._server.config.name), (":receiver", self.name)])
-        error.set("comment", KString("send queue full: this connection reads too slowly and is closed"))
-        with contextlib.suppress(Exception):
-            self._transport.write(error.encode())
-        self.close()
+        self.abort()
 
     def close(self) -> None:
+        """Close after the unsent bytes are written (a peer that reads gets everything sent before)."""
         if not self._closed:
             self._closed = True
             self._transport.close()
+
+    def abort(self) -> None:
+        """Close now and free the unsent bytes, ours and the kernel's: the peer gets a reset (RST).
+
+        A peer that does not read would otherwise hold them for as long as it keeps its end open.
+        """
+        self._closed = True
+        sock = self._transport.get_extra_info("socket")
+        if sock is not None:
+            with contextlib.suppress(OSError):
+                sock.setsockopt(socket.SOL_SOCKET, socket.SO_LINGER, struct.pack("ii", 1, 0))
+        self._transport.abort()
 
     @property
     def idle_exempt(self) -> bool:

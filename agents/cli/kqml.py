@@ -3,6 +3,10 @@
 roomsense kqml '(ask-one :content (pose stand ?x ?y ?h))'     one message, print the replies
 roomsense kqml                                               interactive: type messages, see replies
 roomsense kqml --serve --fact '(pose stand 42.75 35.6 90.0)'  a facilitator answering from memory
+
+A lost connection is opened again (``--reconnect`` seconds at most, said on stderr) and every
+subscription sent again, so a ``subscribe`` prints on across a restart of the context agent. It
+exits 1 when the facilitator is not back in time, 130 on Ctrl-C.
 """
 
 from __future__ import annotations
@@ -13,8 +17,8 @@ import os
 import sys
 
 from roomsense.agents.runtime.errors import UsageError
-from roomsense.kqml.client import KqmlClient
-from roomsense.kqml.errors import KqmlError, KqmlSyntaxError
+from roomsense.kqml.client import KqmlClient, Subscription
+from roomsense.kqml.errors import KqmlError, KqmlSyntaxError, TransportError
 from roomsense.kqml.memory import MemoryProvider
 from roomsense.kqml.message import Performative
 from roomsense.kqml.server import KqmlServer
@@ -22,7 +26,7 @@ from roomsense.kqml.syntax import Parser, loads
 
 from .command import Command
 
-_ENDS = {"subscribe": None, "stream-all": "eos"}
+_ENDS = {"stream-all": "eos"}
 
 
 def configure(parser: argparse.ArgumentParser) -> None:
@@ -31,6 +35,13 @@ def configure(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--port", "-p", type=int, default=6200, help="facilitator port (default 6200)")
     parser.add_argument("--name", "-n", default=None, help="register under this agent name")
     parser.add_argument("--timeout", "-t", type=float, default=5.0, help="seconds to wait for replies")
+    parser.add_argument(
+        "--reconnect",
+        type=float,
+        default=60.0,
+        metavar="S",
+        help="when the connection is lost, reconnect and resubscribe for up to S seconds (default 60; 0: exit)",
+    )
     parser.add_argument("--secret-env", default="ROOMSENSE_KQML_SECRET", help="env variable holding the secret")
     parser.add_argument("--serve", action="store_true", help="run a facilitator over an in-memory fact store")
     parser.add_argument("--fact", action="append", default=[], metavar="FACT", help="with --serve: an initial fact")
@@ -52,10 +63,12 @@ async def _serve(args: argparse.Namespace) -> int:
     return 0
 
 
-async def _one(client: KqmlClient, text: str, timeout: float) -> None:
+async def _one(client: KqmlClient, text: str, timeout: float) -> int:
     message = Performative.from_expr(loads(text))
     if message.get("reply-with") is None:
         message.set("reply-with", f"cli-{os.getpid()}")
+    if message.name == "subscribe":
+        return await _follow(await client.standing(message))
     reply_with = str(message.get("reply-with"))
     queue = client.expect(reply_with)
     end = _ENDS.get(message.name, "")
@@ -63,24 +76,41 @@ async def _one(client: KqmlClient, text: str, timeout: float) -> None:
         await client.send(message)
         while True:
             try:
-                async with asyncio.timeout(None if end is None else timeout):
+                async with asyncio.timeout(timeout):
                     reply = await queue.get()
             except TimeoutError:
-                return
+                return 0
             if not isinstance(reply, Performative):
-                return
+                return _lost(client)
             print(reply.to_string(), flush=True)
-            if end is None:
-                continue
             if end == "" or reply.name in (end, "error", "sorry"):
-                return
+                return 0
     finally:
         client.forget(reply_with)
 
 
-async def _interactive(client: KqmlClient, timeout: float) -> None:
+async def _follow(subscription: Subscription) -> int:
+    """Print every answer of a subscription, across reconnections, until it is refused or the facilitator is gone."""
+    try:
+        while (reply := await subscription.message()) is not None:
+            print(reply.to_string(), flush=True)
+            if reply.name == "error":
+                return 0
+    except TransportError as exc:
+        print(f"roomsense kqml: {exc}", file=sys.stderr, flush=True)
+        return 1
+    return 0
+
+
+def _lost(client: KqmlClient) -> int:
+    print(f"roomsense kqml: the connection to {client.address} was lost before the answer", file=sys.stderr)
+    return 1
+
+
+async def _interactive(client: KqmlClient, timeout: float) -> int:
     loop = asyncio.get_running_loop()
     last_output = loop.time()
+    followers: list[asyncio.Task[int]] = []
 
     async def show_incoming() -> None:
         nonlocal last_output
@@ -100,7 +130,7 @@ async def _interactive(client: KqmlClient, timeout: float) -> None:
                 ended = loop.time()
                 while loop.time() - max(last_output, ended) < min(0.5, timeout) and loop.time() - ended < timeout:
                     await asyncio.sleep(0.05)
-                return
+                return 0
             for item in parser.feed(line.encode()):
                 if isinstance(item, KqmlSyntaxError):
                     print(f"syntax error: {item}", file=sys.stderr)
@@ -110,18 +140,36 @@ async def _interactive(client: KqmlClient, timeout: float) -> None:
                 except KqmlError as exc:
                     print(f"error: {exc}", file=sys.stderr)
                     continue
-                await client.send(message)
+                if message.name == "subscribe":  # followed by a task of its own, sent again after a reconnection
+                    followers.append(loop.create_task(_follow(await client.standing(message))))
+                else:
+                    await client.send(message)
     finally:
         printer.cancel()
+        for follower in followers:
+            follower.cancel()
+
+
+def _status(text: str) -> None:
+    print(f"roomsense kqml: {text}", file=sys.stderr, flush=True)
 
 
 async def _client(args: argparse.Namespace) -> int:
-    async with KqmlClient(args.host, args.port, name=args.name, secret=_secret(args), timeout=args.timeout) as client:
+    if args.reconnect < 0:
+        raise UsageError(f"--reconnect must be >= 0 seconds, got {args.reconnect:g}")
+    async with KqmlClient(
+        args.host,
+        args.port,
+        name=args.name,
+        secret=_secret(args),
+        timeout=args.timeout,
+        reconnect=args.reconnect > 0,
+        reconnect_timeout=args.reconnect,
+        on_status=_status,
+    ) as client:
         if args.message is None:
-            await _interactive(client, args.timeout)
-        else:
-            await _one(client, args.message, args.timeout)
-    return 0
+            return await _interactive(client, args.timeout)
+        return await _one(client, args.message, args.timeout)
 
 
 def run(args: argparse.Namespace) -> int:

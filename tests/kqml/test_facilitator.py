@@ -16,6 +16,8 @@ from roomsense.kqml.message import Performative
 from roomsense.kqml.server import KqmlServer, KqmlServerThread
 from roomsense.kqml.syntax import Parser, encode_line, loads
 
+from ..support.waiting import eventually
+
 
 def run(coro: Any) -> Any:
     return asyncio.run(asyncio.wait_for(coro, 30))
@@ -124,12 +126,12 @@ def test_advertise_recommend_recruit_and_broker(facilitator) -> None:
     run(scenario())
 
 
-def test_a_slow_subscriber_is_dropped_and_the_others_keep_their_updates(make_server) -> None:
+def test_a_slow_subscriber_is_reset_and_the_others_keep_their_updates(make_server) -> None:
     provider = MemoryProvider([("blob", "a", 0, "")], functional={"blob": 1})
     running = make_server(provider, send_buffer_limit=256 * 1024)
     payload = "x" * 20000  # 400 updates of 20 kB overflow the kernel's socket buffers and then the 256 kB limit
 
-    async def scenario() -> tuple[bytes, Any]:
+    async def scenario() -> tuple[BaseException | None, Any]:
         slow = socket.socket(socket.AF_INET, socket.SOCK_STREAM)
         slow.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 4096)
         slow.connect(("127.0.0.1", running.port))
@@ -144,15 +146,18 @@ def test_a_slow_subscriber_is_dropped_and_the_others_keep_their_updates(make_ser
                 assert last[2] == n
             assert running.server.stats.dropped_slow == 1
         slow.settimeout(5)
-        received = b""
-        while chunk := slow.recv(1 << 16):
-            received += chunk
+        ended: BaseException | None = None
+        try:
+            while slow.recv(1 << 16):
+                continue
+        except ConnectionResetError as exc:
+            ended = exc
         slow.close()
-        return received, last
+        return ended, last
 
-    received, last = run(scenario())
-    tail = Parser().feed(received)[-1]
-    assert Performative.from_expr(tail).name == "error" and "send queue full" in str(tail)
+    ended, last = run(scenario())
+    assert isinstance(ended, ConnectionResetError), "the slow subscriber's connection was reset, its backlog freed"
+    assert eventually(lambda: running.on_loop(lambda: running.server.stats.open_connections) == 0)
     assert last[2] == 399
 
 
