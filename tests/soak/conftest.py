@@ -1,7 +1,7 @@
 """The soak is left out of the ordinary run (``make test``): it runs when asked for with ``-m soak``.
 
-``.ci/run`` runs it in its short form (``ROOMSENSE_SOAK_S=20 pytest tests/soak -m soak``), ``make soak``
-in its full length (60 s of faults after the room is up).
+``.ci/run`` runs it as ``make soak``: 60 s of faults after the room is up (``ROOMSENSE_SOAK_S`` sets another
+length, e.g. 600 for a long one).
 """
 
 from __future__ import annotations
