@@ -5,10 +5,10 @@ from __future__ import annotations
 import argparse
 
 from roomsense.agents.context.agent import ContextAgent
-from roomsense.agents.runtime import load_deployment, parse_host_port, run_agents
+from roomsense.agents.runtime import parse_host_port, run_agents
 from roomsense.protocol.deployment import Deployment
 
-from .command import Command, add_deployment_flag, add_duration_flag, add_zenoh_flags, zenoh_overrides
+from .command import Command, add_deployment_flag, add_duration_flag, add_zenoh_flags, deployment_of, zenoh_overrides
 
 
 def _configure(parser: argparse.ArgumentParser) -> None:
@@ -33,7 +33,7 @@ def kqml_address(args: argparse.Namespace, deployment: Deployment) -> tuple[str,
 
 
 def _run(args: argparse.Namespace) -> int:
-    deployment = load_deployment(args.deployment)
+    deployment = deployment_of(args)
     agent = ContextAgent(
         deployment, agent_id=args.id, facing_tick_s=args.facing_tick, kqml_address=kqml_address(args, deployment)
     )

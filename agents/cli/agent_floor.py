@@ -5,7 +5,7 @@ from __future__ import annotations
 import argparse
 
 from roomsense.agents.floor.agent import FloorAgent, find_floor
-from roomsense.agents.runtime import UsageError, load_deployment, run_agents
+from roomsense.agents.runtime import UsageError, run_agents
 
 from .command import (
     Command,
@@ -13,6 +13,7 @@ from .command import (
     add_duration_flag,
     add_spec_overrides,
     add_zenoh_flags,
+    deployment_of,
     parse_spec_overrides,
     zenoh_overrides,
 )
@@ -36,7 +37,7 @@ def _configure(parser: argparse.ArgumentParser) -> None:
 
 
 def _run(args: argparse.Namespace) -> int:
-    deployment = load_deployment(args.deployment)
+    deployment = deployment_of(args)
     floor = find_floor(deployment, args.floor)
     specs = parse_spec_overrides(args.master, "--master", metavar="ID=SPEC")
     unknown = set(specs) - {m.id for m in floor.masters}

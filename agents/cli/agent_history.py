@@ -6,9 +6,9 @@ import argparse
 
 from roomsense.agents.history.agent import HistoryAgent
 from roomsense.agents.history.backends import open_backend
-from roomsense.agents.runtime import load_deployment, run_agents
+from roomsense.agents.runtime import run_agents
 
-from .command import Command, add_deployment_flag, add_duration_flag, add_zenoh_flags, zenoh_overrides
+from .command import Command, add_deployment_flag, add_duration_flag, add_zenoh_flags, deployment_of, zenoh_overrides
 
 
 def _configure(parser: argparse.ArgumentParser) -> None:
@@ -32,7 +32,7 @@ def _configure(parser: argparse.ArgumentParser) -> None:
 
 
 def _run(args: argparse.Namespace) -> int:
-    deployment = load_deployment(args.deployment)
+    deployment = deployment_of(args)
     url = args.db or deployment.resolve_url(deployment.history.db)
     backend = open_backend(url, synchronous=args.synchronous)
     try:

@@ -9,12 +9,12 @@ import msgspec
 from roomsense.agents.location.repository import find_terminal
 from roomsense.agents.location.server import LocationServer
 from roomsense.agents.location.terminal import SIMULATED, TerminalAgent
-from roomsense.agents.runtime import UsageError, load_deployment, run_agents
+from roomsense.agents.runtime import UsageError, run_agents
 from roomsense.protocol.deployment import Deployment
 from roomsense.protocol.location.algorithms import ALGORITHMS
 from roomsense.protocol.location.config import TerminalConfig
 
-from .command import Command, add_deployment_flag, add_duration_flag, add_zenoh_flags, zenoh_overrides
+from .command import Command, add_deployment_flag, add_duration_flag, add_zenoh_flags, deployment_of, zenoh_overrides
 
 
 def _configure(parser: argparse.ArgumentParser) -> None:
@@ -38,7 +38,7 @@ def _configure(parser: argparse.ArgumentParser) -> None:
 
 
 def _run_server(args: argparse.Namespace) -> int:
-    deployment = load_deployment(args.deployment)
+    deployment = deployment_of(args)
     server = LocationServer(deployment, agent_id=args.id, algorithm=args.algorithm)
     run_agents(server, overrides=zenoh_overrides(args), duration_s=args.duration)
     counters = server.counters
@@ -66,7 +66,7 @@ def _terminals(deployment: Deployment, args: argparse.Namespace) -> list[Termina
 
 
 def _run_terminals(args: argparse.Namespace) -> int:
-    deployment = load_deployment(args.deployment)
+    deployment = deployment_of(args)
     spec = SIMULATED if args.simulate else None
     agents = [
         TerminalAgent(deployment, terminal, mode=args.positioning, spec=spec)

@@ -5,7 +5,7 @@ from __future__ import annotations
 import argparse
 
 from roomsense.agents.object.build import build_object_agent
-from roomsense.agents.runtime import load_deployment, run_agents
+from roomsense.agents.runtime import run_agents
 
 from .command import (
     Command,
@@ -13,6 +13,7 @@ from .command import (
     add_duration_flag,
     add_spec_overrides,
     add_zenoh_flags,
+    deployment_of,
     parse_spec_overrides,
     zenoh_overrides,
 )
@@ -37,7 +38,7 @@ def _configure(parser: argparse.ArgumentParser) -> None:
 
 def _run(args: argparse.Namespace) -> int:
     agent = build_object_agent(
-        load_deployment(args.deployment),
+        deployment_of(args, object_id=args.id),
         args.id,
         readers=parse_spec_overrides(args.reader, "--reader", metavar="NAME=SPEC"),
         estimator=args.estimator or "",

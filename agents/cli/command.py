@@ -8,7 +8,9 @@ from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any
 
+from roomsense.agents.runtime.deployment import load_deployment
 from roomsense.agents.runtime.errors import UsageError
+from roomsense.protocol.deployment import Deployment
 
 
 @dataclass(frozen=True)
@@ -40,6 +42,16 @@ def add_deployment_flag(parser: argparse.ArgumentParser) -> None:
             "deployment.toml in this folder or above, else ./deployments/smart-room)"
         ),
     )
+    parser.add_argument(
+        "--room",
+        metavar="ROOM",
+        help="in a building's deployment, the room meant ('building' for the building as a whole)",
+    )
+
+
+def deployment_of(args: argparse.Namespace, *, object_id: str | None = None) -> Deployment:
+    """The deployment :func:`add_deployment_flag` names: in a building, the room of ``--room`` or of the object."""
+    return load_deployment(getattr(args, "deployment", None), room=getattr(args, "room", None), object_id=object_id)
 
 
 def tell(text: str) -> None:

@@ -13,14 +13,14 @@ import zenoh
 from roomsense.agents.floor.agent import find_floor
 from roomsense.agents.floor.registry import StudentRegistry, registry_path, student_id_for
 from roomsense.agents.floor.sim import SimMaster, simulated_master, walking_world
-from roomsense.agents.runtime import UsageError, load_deployment, open_session, run_until_signal
+from roomsense.agents.runtime import UsageError, open_session, run_until_signal
 from roomsense.protocol import codec
 from roomsense.protocol.floor.latency import T_PC_SERIAL_COMM_MS, T_READER_MS, LatencyModel, split_tiles
 from roomsense.protocol.floor.visits import TileVisits, tile_visits
 from roomsense.protocol.keys import Keys
 from roomsense.protocol.messages import FloorEvent, PlayerEntered, PlayerLeft
 
-from .command import Command, add_zenoh_flags, zenoh_overrides
+from .command import Command, add_zenoh_flags, deployment_of, zenoh_overrides
 
 DEFAULT_DEPLOYMENT = "deployments/e-playground"
 
@@ -91,7 +91,7 @@ def _add_db_flags(parser: argparse.ArgumentParser) -> None:
 def _registry(args: argparse.Namespace) -> StudentRegistry:
     if args.db:
         return StudentRegistry(Path(args.db))
-    deployment = load_deployment(args.deployment)
+    deployment = deployment_of(args)
     return StudentRegistry(registry_path(deployment, find_floor(deployment, args.floor)))
 
 
@@ -165,7 +165,7 @@ def student_report(session: zenoh.Session, keys: Keys, student: str, time_range:
 
 
 def _run_report(args: argparse.Namespace) -> int:
-    deployment = load_deployment(args.deployment)
+    deployment = deployment_of(args)
     with open_session(deployment, **zenoh_overrides(args)) as session:
         report = student_report(session, deployment.keys, args.student, args.time, args.timeout)
     if args.json:
@@ -193,7 +193,7 @@ def _configure_simulate(parser: argparse.ArgumentParser) -> None:
 
 
 def _run_simulate(args: argparse.Namespace) -> int:
-    deployment = load_deployment(args.deployment)
+    deployment = deployment_of(args)
     floor = find_floor(deployment, args.floor)
     world = walking_world(floor)
     link_dir = Path(args.link_dir).absolute()

@@ -7,11 +7,11 @@ import re
 
 import msgspec
 
-from roomsense.agents.runtime import UsageError, load_deployment, read_tag_map
+from roomsense.agents.runtime import UsageError, read_tag_map
 from roomsense.protocol.estimators import ESTIMATORS, NoFix, solve
 from roomsense.protocol.messages import CarpetCell, Pose, TagRead
 
-from .command import Command, add_deployment_flag
+from .command import Command, add_deployment_flag, deployment_of
 
 _CELL = re.compile(r"^\s*(-?\d+)\s*,\s*(-?\d+)\s*,\s*(-?\d+)\s*,\s*(-?\d+)\s*$")
 
@@ -45,7 +45,7 @@ def _configure(parser: argparse.ArgumentParser) -> None:
 
 def _run(args: argparse.Namespace) -> int:
     reads = [parse_read(item) for item in args.reads]
-    deployment = load_deployment(args.deployment)
+    deployment = deployment_of(args)
     if args.object:
         obj = deployment.object(args.object)
     elif deployment.objects:

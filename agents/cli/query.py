@@ -14,10 +14,9 @@ import sys
 import zenoh
 
 from roomsense.agents.runtime import UsageError, open_session
-from roomsense.agents.runtime.deployment import load_deployment
 from roomsense.protocol.keys import Keys
 
-from .command import Command, add_deployment_flag, add_zenoh_flags, tell, zenoh_overrides
+from .command import Command, add_deployment_flag, add_zenoh_flags, deployment_of, tell, zenoh_overrides
 
 
 def build_selector(prefix: str, area: str, path: str, params: list[str]) -> str:
@@ -42,7 +41,7 @@ def _configure(parser: argparse.ArgumentParser) -> None:
 
 
 def _run(args: argparse.Namespace) -> int:
-    deployment = load_deployment(args.deployment)
+    deployment = deployment_of(args)
     prefix = deployment.keys.prefix
     if args.area == "object":
         if not args.path:

@@ -19,7 +19,7 @@ from typing import Any
 import msgspec
 
 from roomsense.agents.readers.simdevice import FAULTS, FaultPlan, FeigDevice, Rdm6300Device, Script, SimDevice, SimTag
-from roomsense.agents.runtime import UsageError, load_deployment, read_tag_map, stop_on_signals
+from roomsense.agents.runtime import UsageError, read_tag_map, stop_on_signals
 from roomsense.agents.runtime.devices import (
     DeviceContext,
     ReaderDisconnected,
@@ -33,7 +33,7 @@ from roomsense.agents.runtime.devices.registry import COMMON_OPTIONS
 from roomsense.agents.runtime.devices.transport import PtyTransport, TcpTransport, Transport
 from roomsense.protocol.messages import CarpetCell, TagRead
 
-from .command import Command
+from .command import Command, deployment_of
 
 _ABOUT: Mapping[str, tuple[str, str]] = {
     "rdm6300": ("RDM6300 / EM4100 125 kHz reader, 9600 baud 8N1, pushes frames", "rdm6300:///dev/ttyUSB0"),
@@ -153,7 +153,7 @@ def _run_scan(args: argparse.Namespace) -> int:
     tag_map: dict[str, CarpetCell] = {}
     carpet = ""
     if args.deployment:
-        deployment = load_deployment(args.deployment)
+        deployment = deployment_of(args)
         tag_map = read_tag_map(deployment)
         carpet = deployment.carpets[0].id if deployment.carpets else ""
     stop = threading.Event()

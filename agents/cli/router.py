@@ -5,9 +5,8 @@ from __future__ import annotations
 import argparse
 
 from roomsense.agents.runtime import router_endpoints, serve_router
-from roomsense.agents.runtime.deployment import load_deployment
 
-from .command import Command, add_deployment_flag
+from .command import Command, add_deployment_flag, deployment_of
 
 
 def _configure(parser: argparse.ArgumentParser) -> None:
@@ -18,7 +17,7 @@ def _configure(parser: argparse.ArgumentParser) -> None:
 
 
 def _run(args: argparse.Namespace) -> int:
-    deployment = load_deployment(args.deployment)
+    deployment = deployment_of(args)
     endpoints = ", ".join(router_endpoints(deployment, listen=args.listen))
     serve_router(
         deployment,

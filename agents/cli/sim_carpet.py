@@ -8,11 +8,11 @@ from typing import Any
 import msgspec
 import numpy as np
 
-from roomsense.agents.runtime import UsageError, load_deployment
+from roomsense.agents.runtime import UsageError
 from roomsense.agents.sim.carpet import ReadPhysics, random_sweep, replay
 from roomsense.agents.sim.motion import TEST1, TEST2
 
-from .command import Command, add_deployment_flag
+from .command import Command, add_deployment_flag, deployment_of
 
 
 def _probability(text: str) -> float:
@@ -43,7 +43,7 @@ def _configure(parser: argparse.ArgumentParser) -> None:
 
 
 def _run(args: argparse.Namespace) -> int:
-    deployment = load_deployment(args.deployment)
+    deployment = deployment_of(args)
     if args.object:
         obj = deployment.object(args.object)
     elif deployment.objects:

@@ -37,12 +37,11 @@ from roomsense.agents.runtime import (
     router_endpoints,
     stop_on_signals,
 )
-from roomsense.agents.runtime.deployment import load_deployment
 from roomsense.agents.runtime.launcher import Launcher
 from roomsense.protocol import messages as m
 from roomsense.protocol.deployment import Deployment
 
-from .command import Command
+from .command import Command, deployment_of
 from .watch import LinePrinter
 
 DEFAULT_DEPLOYMENT = "deployments/smart-room"
@@ -152,7 +151,7 @@ def _say(text: str) -> None:
 
 
 def _run(args: argparse.Namespace) -> int:
-    deployment = load_deployment(args.deployment)
+    deployment = deployment_of(args)
     keys = deployment.keys
     stop = threading.Event()
     with stop_on_signals(stop):

@@ -20,12 +20,11 @@ from typing import Any, TextIO
 import zenoh
 
 from roomsense.agents.runtime import SampleWorker, decode_sample, open_session, run_until_signal
-from roomsense.agents.runtime.deployment import load_deployment
 from roomsense.protocol import messages as m
 from roomsense.protocol.errors import DecodeError
 from roomsense.protocol.messages import AnyMessage
 
-from .command import Command, add_deployment_flag, add_zenoh_flags, tell, zenoh_overrides
+from .command import Command, add_deployment_flag, add_zenoh_flags, deployment_of, tell, zenoh_overrides
 
 log = logging.getLogger(__name__)
 
@@ -169,7 +168,7 @@ def _configure(parser: argparse.ArgumentParser) -> None:
 
 
 def _run(args: argparse.Namespace) -> int:
-    deployment = load_deployment(args.deployment)
+    deployment = deployment_of(args)
     key = args.key or f"{deployment.keys.prefix}/**"
     show = (lambda message: not isinstance(message, m.Pose)) if args.no_poses else None
     stop = threading.Event()
