@@ -4,11 +4,15 @@ Run by hand: ``.venv/bin/python bench/context.py [--objects 200] [--poses 300000
 every measure once at tiny sizes, in a few seconds, to show that the paths still work.
 
 * ``ingest``: a publisher in another process (spawned) puts pre-encoded Pose
-  samples of N objects walking in a 40 m x 40 m hall with 20 zones; the
-  context agent in this process receives them on its subscriber, decodes and
-  updates its state (zones with hysteresis, proximity grid, facing every 50 ms).
-  The figure is poses handled per second, first to last sample.
-* ``state only``: the same poses decoded and applied in a loop, no Zenoh, for the ratio.
+  samples of N objects walking in a 40 m x 40 m hall with 20 zones, each
+  object's liveliness token declared and every sample stamped, as an object
+  agent does; the context agent in this process receives them on its
+  subscriber, validates and decodes them and updates its state (zones with
+  hysteresis, proximity grid, facing every 50 ms). The figure is poses handled
+  per second, first to last sample, with validation and without it
+  (``validate=False``), in alternating runs.
+* ``state only``: the same poses decoded (and validated) and applied in a loop, no Zenoh, for the ratio.
+* ``validation``: what the admission costs per pose on its own (``bench/validation.py``).
 * ``rebuild``: objects' agents (real ObjectAgent, state queryables and tokens)
   are up; a new context agent is created and rebuilds its state; median of runs.
 * ``kill -9``: the context agent runs as a process; it is killed with SIGKILL
@@ -39,6 +43,10 @@ from roomsense.agents.runtime import open_session, stamp
 from roomsense.protocol import codec
 from roomsense.protocol.deployment import ObjectConfig, ReaderConfig, parse_deployment
 from roomsense.protocol.messages import Pose, Scan, TagRead
+from roomsense.protocol.validation import Admission
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from validation import Sample, cost_per_sample, hlc_at  # bench/validation.py, beside this file
 
 HALL_CM = 4000.0
 CM2_PER_OBJECT = 80_000.0
@@ -86,15 +94,17 @@ def deployment_text(endpoint: str) -> str:
             )
     return (
         f'site = "bench"\nroom = "hall"\n[zenoh]\nconnect = ["{endpoint}"]\n[kqml]\nenabled = false\n'
-        "[context]\nproximity_cm = 150.0\nfacing_range_cm = 800.0\n" + "\n".join(zones)
+        "[context]\nproximity_cm = 150.0\nfacing_range_cm = 800.0\n"
+        "[validation]\nad_hoc_objects = true\nbounds_margin_cm = 300.0\n" + "\n".join(zones)
     )
 
 
 def make_poses(objects: int, count: int, seed: int = 1, hall_cm: float = HALL_CM) -> list[Pose]:
+    """Each object's poses numbered on from an agent start ``count / objects`` ms ago (as an agent's would be)."""
     rng = random.Random(seed)
     where = [[rng.uniform(0, hall_cm), rng.uniform(0, hall_cm), rng.uniform(0, 360)] for _ in range(objects)]
     poses = []
-    base = int(time.time() * 1000)
+    base = int(time.time() * 1000) - count // objects - 1
     for n in range(count):
         i = n % objects
         p = where[i]
@@ -104,7 +114,7 @@ def make_poses(objects: int, count: int, seed: int = 1, hall_cm: float = HALL_CM
         poses.append(
             Pose(
                 object=f"o{i}",
-                seq=base + n,
+                seq=base + n // objects,
                 time=time.time(),
                 x=p[0],
                 y=p[1],
@@ -129,22 +139,27 @@ def publisher(endpoint: str, objects: int, count: int, ready: mp.Event, go: mp.E
             key: session.declare_publisher(key, encoding=encoding, congestion_control=zenoh.CongestionControl.BLOCK)
             for key in {k for k, _ in payloads}
         }
+        tokens = [session.liveliness().declare_token(f"bench/hall/agents/object/o{i}") for i in range(objects)]
         ready.set()
         go.wait()
         for key, payload in payloads:
-            pubs[key].put(payload)
+            pubs[key].put(payload, timestamp=session.new_timestamp())  # stamped, as every agent's sample is
         time.sleep(1.0)
         for pub in pubs.values():
             pub.undeclare()
+        for token in tokens:
+            token.undeclare()
 
 
-def bench_ingest(endpoint: str, objects: int, count: int, idle_s: float) -> tuple[float, int, int]:
+def bench_ingest(
+    endpoint: str, objects: int, count: int, idle_s: float, validate: bool = True
+) -> tuple[float, int, int]:
     deployment = parse_deployment(deployment_text(endpoint))
     ctx = mp.get_context("spawn")
     ready, go = ctx.Event(), ctx.Event()
     proc = ctx.Process(target=publisher, args=(endpoint, objects, count, ready, go))
     proc.start()
-    with open_session(deployment) as session, ContextAgent(deployment).start(session) as agent:
+    with open_session(deployment) as session, ContextAgent(deployment, validate=validate).start(session) as agent:
         ready.wait(60)
         time.sleep(0.5)
         go.set()
@@ -161,24 +176,44 @@ def bench_ingest(endpoint: str, objects: int, count: int, idle_s: float) -> tupl
             time.sleep(0.002)
         events = agent.published
         dropped = agent.ingest.dropped
+        refused = agent.garbage.total
     proc.join(30)
     assert first is not None and last is not None
     if dropped:
         print(f"  ({dropped} samples dropped by the ingest queue)")
+    if refused:
+        print(f"  ({refused} samples refused: {dict(agent.garbage.by_reason)})")
     return seen / max(last - first, 1e-9), seen, events
 
 
 def bench_state_only(
-    objects: int, count: int, endpoint: str, hall_cm: float = HALL_CM, *, facing: bool = True
+    objects: int,
+    count: int,
+    endpoint: str,
+    hall_cm: float = HALL_CM,
+    *,
+    facing: bool = True,
+    validate: bool = False,
 ) -> float:
+    """Poses per second decoded (through the admission, with ``validate``) and applied, no Zenoh."""
     deployment = parse_deployment(deployment_text(endpoint))
-    payloads = [codec.encode(p) for p in make_poses(objects, count, hall_cm=hall_cm)]
+    poses = make_poses(objects, count, hall_cm=hall_cm)
+    samples = [Sample(p.object, codec.encode(p), hlc_at(p.time)) for p in poses]
     state = ContextState.for_deployment(deployment)
     decoder = msgspec.json.Decoder(Pose)
+    admission = Admission(deployment)
+    clock = time.time()
+    for i in range(objects):
+        admission.token("object", f"o{i}", True, clock)
+    admit = admission.live_pose
     started = time.perf_counter()
     tick = started
-    for payload in payloads:
-        state.update_pose(decoder.decode(payload))
+    for sample in samples:
+        if validate:
+            pose = admit(sample.object_id, sample.payload, Pose, "json", sample.hlc, clock)
+        else:
+            pose = decoder.decode(sample.payload)
+        state.update_pose(pose)
         now = time.perf_counter()
         if facing and now - tick >= 0.05:
             state.evaluate_facing()
@@ -321,8 +356,18 @@ def main() -> int:
     small_hall, large_hall = hall_for(sizes.density_small), hall_for(sizes.density_large)
     endpoint = f"tcp/127.0.0.1:{free_port()}"
     with zenoh.open(loopback_config("router", listen=[endpoint])):
-        ingest = [bench_ingest(endpoint, sizes.objects, sizes.poses, sizes.idle_s) for _ in runs]
-        state_only = [bench_state_only(sizes.objects, sizes.poses // 3, endpoint) for _ in runs]
+        ingest, unchecked = [], []
+        for _ in runs:  # alternating: the machine's load falls on both alike
+            ingest.append(bench_ingest(endpoint, sizes.objects, sizes.poses, sizes.idle_s))
+            unchecked.append(bench_ingest(endpoint, sizes.objects, sizes.poses, sizes.idle_s, validate=False))
+        state_only, state_checked = [], []
+        for _ in runs:
+            state_only.append(bench_state_only(sizes.objects, sizes.poses // 3, endpoint))
+            state_checked.append(bench_state_only(sizes.objects, sizes.poses // 3, endpoint, validate=True))
+        cost_samples = [Sample(p.object, codec.encode(p), hlc_at(p.time)) for p in make_poses(sizes.objects, 50_000)]
+        plain_us, checked_us = cost_per_sample(
+            parse_deployment(deployment_text(endpoint)), cost_samples, Pose, max(3, sizes.runs)
+        )
         rebuilds = [bench_rebuild(endpoint, sizes.rebuild_objects) for _ in runs]
         # same density (one object per 8 m²), 20x the objects: the per-update cost should not grow
         small = [
@@ -335,11 +380,23 @@ def main() -> int:
             bench_state_only(sizes.density_large, sizes.density_poses, endpoint, large_hall, facing=False) for _ in runs
         ]
     rate = statistics.median(r for r, _, _ in ingest)
+    rate_unchecked = statistics.median(r for r, _, _ in unchecked)
     alone = statistics.median(state_only)
+    alone_checked = statistics.median(state_checked)
     print(f"objects {sizes.objects}, zones 20, poses per run {sizes.poses}, runs {sizes.runs} (medians)")
-    print(f"ingest through Zenoh (decode + update):  {rate:10,.0f} poses/s  (handled {ingest[0][1]:,} in run 1)")
+    print(f"ingest through Zenoh, validated:         {rate:10,.0f} poses/s  (handled {ingest[0][1]:,} in run 1)")
+    print(
+        f"ingest through Zenoh, without validation:{rate_unchecked:10,.0f} poses/s  (ratio {rate / rate_unchecked:.2f})"
+    )
     print(f"state only (decode + update, no Zenoh):  {alone:10,.0f} poses/s")
-    print(f"ratio Zenoh path / state only:           {rate / alone:10.2f}")
+    print(
+        f"state only, validated:                   {alone_checked:10,.0f} poses/s  (ratio {alone_checked / alone:.2f})"
+    )
+    print(
+        f"validation per pose: {checked_us - plain_us:.2f} µs"
+        f" (decode alone {plain_us:.2f} µs, decode + validation {checked_us:.2f} µs)"
+    )
+    print(f"ratio Zenoh path / state only:           {rate / alone_checked:10.2f}")
     print(f"context events published per run:        {statistics.median(e for _, _, e in ingest):10,.0f}")
     rebuild_ms = statistics.median(rebuilds) * 1000
     print(f"rebuild of {sizes.rebuild_objects} objects (new agent, tokens + state get): {rebuild_ms:.0f} ms")

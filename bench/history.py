@@ -6,8 +6,13 @@ paths at tiny sizes in a few seconds (a test runs it so the benchmark cannot sil
 * ``backend write``: pre-built pose rows written with the store's batch size
   (``[history] batch_rows``, 2000) in one transaction per batch, WAL, synchronous=NORMAL.
 * ``end to end``: a publisher in another process (spawned) puts Pose samples
-  on Zenoh; the history agent in this process receives, decodes, batches and
-  commits them; rows per second from first sample to last commit.
+  on Zenoh, stamped and with each object's liveliness token declared, as an
+  object agent does; the history agent in this process receives, validates,
+  decodes, batches and commits them; rows per second from first sample to last
+  commit, with validation and without it (the ingest's admission switched
+  off), in alternating runs.
+* ``validation``: what the admission costs per pose on its own, decoded as the
+  store decodes (``bench/validation.py``).
 * ``trajectory``: one object's hour at 10 Hz (36,000 poses) among 360,000
   rows, answered by the query code (rows format: SQLite covering-index scan
   plus JSON encoding), and through Zenoh from a plain client for comparison
@@ -30,6 +35,7 @@ import zenoh
 
 from roomsense.agents.history.agent import HistoryAgent
 from roomsense.agents.history.backends.sqlite import SqliteBackend
+from roomsense.agents.history.ingest import LivePose
 from roomsense.agents.history.queries import HistoryQueries
 from roomsense.agents.history.records import pose_row
 from roomsense.agents.runtime import open_session
@@ -37,9 +43,17 @@ from roomsense.protocol import codec
 from roomsense.protocol.deployment import parse_deployment
 from roomsense.protocol.messages import Pose
 
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from validation import Sample, cost_per_sample, hlc_at  # bench/validation.py, beside this file
+
+OBJECTS = 20
+
 
 def deployment_text(endpoint: str) -> str:
-    return f'site = "bench"\nroom = "hist"\n[zenoh]\nconnect = ["{endpoint}"]\n[kqml]\nenabled = false\n'
+    return (
+        f'site = "bench"\nroom = "hist"\n[zenoh]\nconnect = ["{endpoint}"]\n[kqml]\nenabled = false\n'
+        "[validation]\nad_hoc_objects = true\n"
+    )
 
 
 def pose(object_id: str, seq: int, t: float) -> Pose:
@@ -73,10 +87,15 @@ def bench_write(rows: int, batch: int) -> float:
     return rows / elapsed
 
 
+def live_poses(count: int) -> list[Pose]:
+    """``count`` poses of :data:`OBJECTS` objects, each numbered on from an agent start ``count`` ms ago."""
+    base = int(time.time() * 1000) - count
+    return [pose(f"o{n % OBJECTS}", base + n // OBJECTS, time.time()) for n in range(count)]
+
+
 def publisher(endpoint: str, count: int, ready: mp.Event, go: mp.Event) -> None:  # type: ignore[type-arg]
     deployment = parse_deployment(deployment_text(endpoint))
-    base = int(time.time() * 1000)
-    payloads = [(f"o{n % 20}", codec.encode(pose(f"o{n % 20}", base + n, time.time()))) for n in range(count)]
+    payloads = [(p.object, codec.encode(p)) for p in live_poses(count)]
     encoding = codec.encoding_for(pose("x", 0, 0.0))
     with open_session(deployment) as session:
         pubs = {
@@ -85,16 +104,19 @@ def publisher(endpoint: str, count: int, ready: mp.Event, go: mp.Event) -> None:
             )
             for o in {o for o, _ in payloads}
         }
+        tokens = [session.liveliness().declare_token(f"bench/hist/agents/object/{o}") for o in pubs]
         ready.set()
         go.wait()
         for object_id, payload in payloads:
-            pubs[object_id].put(payload)
+            pubs[object_id].put(payload, timestamp=session.new_timestamp())  # stamped, as every agent's sample is
         time.sleep(1.0)
         for pub in pubs.values():
             pub.undeclare()
+        for token in tokens:
+            token.undeclare()
 
 
-def bench_end_to_end(endpoint: str, count: int) -> float:
+def bench_end_to_end(endpoint: str, count: int, validate: bool = True) -> float:
     deployment = parse_deployment(deployment_text(endpoint))
     ctx = mp.get_context("spawn")
     ready, go = ctx.Event(), ctx.Event()
@@ -103,12 +125,14 @@ def bench_end_to_end(endpoint: str, count: int) -> float:
     with tempfile.TemporaryDirectory() as folder:
         backend = SqliteBackend(f"sqlite:///{folder}/h.sqlite3")
         store = HistoryAgent(deployment, backend, backfill=False)
+        if not validate:
+            store.ingest.admission = None  # samples stored as they come: the comparison's other side
         with open_session(deployment) as session, store.start(session):
             ready.wait(60)
             time.sleep(0.5)
             go.set()
             first = None
-            while store.inserted < count:
+            while store.inserted + store.garbage.total < count:  # a refused sample is never inserted
                 if first is None and store.ingest.received:
                     first = time.perf_counter()
                 time.sleep(0.001)
@@ -116,8 +140,11 @@ def bench_end_to_end(endpoint: str, count: int) -> float:
                     break
             elapsed = time.perf_counter() - (first or time.perf_counter())
             inserted = store.inserted
+            refused = store.garbage.total
         backend.close()
     proc.join(30)
+    if refused:
+        print(f"  ({refused} samples refused: {dict(store.garbage.by_reason)})")
     return inserted / max(elapsed, 1e-9)
 
 
@@ -181,13 +208,30 @@ def main() -> int:
     writes = [bench_write(args.rows, args.batch) for _ in range(args.runs)]
     endpoint = f"tcp/127.0.0.1:{free_port()}"
     with zenoh.open(loopback_config("router", listen=[endpoint])):
-        e2e = [bench_end_to_end(endpoint, args.e2e_rows) for _ in range(max(1, args.runs // 2))]
+        e2e, unchecked = [], []
+        for _ in range(max(1, args.runs // 2)):  # alternating: the machine's load falls on both alike
+            e2e.append(bench_end_to_end(endpoint, args.e2e_rows))
+            unchecked.append(bench_end_to_end(endpoint, args.e2e_rows, validate=False))
         rows_ms, columns_ms, poses_ms, zenoh_ms = bench_trajectory(endpoint, max(args.runs, 7), args.points)
-    write_rate, e2e_rate = statistics.median(writes), statistics.median(e2e)
+    samples = [Sample(p.object, codec.encode(p), hlc_at(p.time)) for p in live_poses(min(args.e2e_rows, 50_000))]
+    plain_us, checked_us = cost_per_sample(parse_deployment(deployment_text("tcp/127.0.0.1:7447")), samples, LivePose)
+    write_rate, e2e_rate, unchecked_rate = (
+        statistics.median(writes),
+        statistics.median(e2e),
+        statistics.median(unchecked),
+    )
     print(f"runs {args.runs} (medians), batch {args.batch} rows, SQLite WAL synchronous=NORMAL")
     print(f"backend write:                     {write_rate:10,.0f} rows/s")
     ratio = e2e_rate / write_rate
     print(f"end to end (Zenoh → decode → commit): {e2e_rate:7,.0f} rows/s  (ratio to backend write {ratio:.2f})")
+    print(
+        f"end to end without validation:        {unchecked_rate:7,.0f} rows/s  (validated / without"
+        f" {e2e_rate / unchecked_rate:.2f})"
+    )
+    print(
+        f"validation per pose: {checked_us - plain_us:.2f} µs"
+        f" (decode alone {plain_us:.2f} µs, decode + validation {checked_us:.2f} µs)"
+    )
     points = f"{args.points:,} points"
     print(f"trajectory {points}, rows:    {rows_ms:8.1f} ms")
     print(f"trajectory {points}, columns: {columns_ms:8.1f} ms")

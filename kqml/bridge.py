@@ -5,7 +5,8 @@ Performatives: ``ask-if`` (``tell true`` or ``sorry``), ``ask-one`` (the pattern
 ``tell`` per answer, then ``eos``), ``subscribe`` (content is an ask; an immediate answer,
 then a ``tell`` with ``:in-reply-to`` the subscribe's ``:reply-with`` whenever the answer
 changes, a ``sorry`` when it becomes empty), ``discard`` (ends a subscription), ``tell`` /
-``untell`` (passed to the provider). Changes are coalesced: a burst of changes yields one
+``untell`` (passed to the provider, with the :class:`~.provider.Teller` when the provider is
+:class:`~.provider.TellerAware`). Changes are coalesced: a burst of changes yields one
 update per subscription with the newest answer. Subscriptions asking the same question share
 one evaluation and one serialization per change.
 """
@@ -22,7 +23,7 @@ from typing import Any, Protocol
 from .content import is_ground, match_fact, split_pattern, substitute
 from .errors import KqmlError, MalformedMessage, ProviderError
 from .message import Performative
-from .provider import ContextProvider
+from .provider import ContextProvider, Teller, TellerAware
 from .syntax import KString, Raw, dumps
 
 __all__ = ["ASK_VERBS", "ContextBridge", "Endpoint"]
@@ -349,9 +350,33 @@ class ContextBridge:
             raise MalformedMessage(f"a {message.name} fact must be ground, without ?variables: {dumps(fact)[:80]}")
         sender = message.get("sender")
         sender_name = str(sender) if isinstance(sender, str) else endpoint.name
-        if message.name == "tell":
-            await self.provider.tell(fact, sender=sender_name)
+        provider = self.provider
+        if isinstance(provider, TellerAware):
+            teller = _teller(sender_name, endpoint)
+            if message.name == "tell":
+                await provider.tell_by(fact, teller=teller)
+            else:
+                await provider.untell_by(fact, teller=teller)
+        elif message.name == "tell":
+            await provider.tell(fact, sender=sender_name)
         else:
-            await self.provider.untell(fact, sender=sender_name)
+            await provider.untell(fact, sender=sender_name)
         if message.get("reply-with") is not None:
             endpoint.send_message(self._reply(endpoint, message, "reply", "done"))
+
+
+def _teller(name: str, endpoint: Endpoint) -> Teller:
+    """The teller of a message from ``endpoint``: registered when the connection itself holds ``name``.
+
+    A relayed message (``broker-one``) comes through an endpoint that holds no names: its teller
+    is not registered.
+    """
+    registered = getattr(endpoint, "registered", None)
+    key = name.lower()
+    if not isinstance(registered, set) or key not in registered:
+        return Teller(name)
+
+    def holds() -> bool:
+        return not endpoint.closed and key in registered
+
+    return Teller(name, registered=True, holds=holds)

@@ -24,16 +24,30 @@ bound arguments. Values are symbols (``str``), numbers, :class:`~roomsense.kqml.
 
 :meth:`watch` callbacks may be called from any thread (a Zenoh callback, a timer); the bridge
 hops onto its own event loop before doing anything, so a callback returns at once.
+
+A provider that needs to know *who* tells (a room that takes poses only from a named reporter)
+also implements :class:`TellerAware`: the bridge then calls ``tell_by`` / ``untell_by`` with a
+:class:`Teller` instead of ``tell`` / ``untell``.
 """
 
 from __future__ import annotations
 
 from collections.abc import Callable, Collection
+from dataclasses import dataclass
 from typing import Any, Protocol, runtime_checkable
 
 from .errors import FactRejected, ProviderError, UnknownPredicate
 
-__all__ = ["ContextProvider", "FactRejected", "ProviderError", "UnknownPredicate", "Unwatch", "WatchCallback"]
+__all__ = [
+    "ContextProvider",
+    "FactRejected",
+    "ProviderError",
+    "Teller",
+    "TellerAware",
+    "UnknownPredicate",
+    "Unwatch",
+    "WatchCallback",
+]
 
 WatchCallback = Callable[[frozenset[str]], None]
 Unwatch = Callable[[], None]
@@ -62,3 +76,31 @@ class ContextProvider(Protocol):
     def watch(self, callback: WatchCallback) -> Unwatch:
         """Call ``callback(changed_predicates)`` after every change; returns a function that stops it."""
         ...
+
+
+def _never() -> bool:
+    return False
+
+
+@dataclass(frozen=True)
+class Teller:
+    """Who sent a tell, as the facilitator knows it.
+
+    ``name`` is the message's ``:sender`` (the facilitator only lets a connection use a name it
+    registered, else it writes the connection's own name); ``registered`` says the connection
+    registered that name itself; ``holds()`` is true while the connection is open and still
+    registered under it (it may be called from any thread).
+    """
+
+    name: str
+    registered: bool = False
+    holds: Callable[[], bool] = _never
+
+
+@runtime_checkable
+class TellerAware(Protocol):
+    """A provider told who tells: the bridge calls these instead of ``tell`` and ``untell``."""
+
+    async def tell_by(self, fact: tuple[Any, ...], *, teller: Teller) -> None: ...
+
+    async def untell_by(self, fact: tuple[Any, ...], *, teller: Teller) -> None: ...

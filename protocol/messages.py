@@ -18,13 +18,59 @@ Times are Unix seconds (float, UTC) taken from the publishing session's Zenoh
 HLC timestamp; ``hlc`` carries that timestamp's full string form
 (``"<ntp64>/<zenoh id>"``), which orders events from one source totally.
 Lengths are centimetres, angles degrees, counter-clockwise from the room's x axis.
+
+The fields of what a receiver validates (poses, object, context and floor events,
+occupancy) carry decode-time constraints (:data:`Seq`, :data:`Coordinate`, the
+bounded strings and lists below): a payload outside them fails to decode, in
+msgspec's C code, naming the field (``Expected `int` >= 0 - at `$.seq```). They
+change nothing on the wire; the checks that need the deployment or a clock are
+:mod:`roomsense.protocol.validation`'s.
 """
 
 from __future__ import annotations
 
-from typing import get_args
+from typing import Annotated, get_args
 
 import msgspec
+
+# ---------------------------------------------------------------- limits a payload must keep
+
+SEQ_MAX = 2**63 - 1
+"""The largest sequence number (SQLite's and PostgreSQL's signed 64-bit integer)."""
+COORDINATE_MAX_CM = 1e9
+"""No finite room is larger; the deployment's own bounds are checked by the validation."""
+TIME_MAX_S = 1e11
+"""Unix seconds (the year 5138): a finite time; the receiver's clock bounds it further."""
+SIGMA_MAX = 1e9
+NAME_MAX = 128
+"""Ids, zones, readers, targets, floors and rooms: key chunks and names, at most this many characters."""
+LIST_MAX = 64
+"""Readers of a pose, quality flags."""
+FLAG_MAX = 128
+"""One quality flag (``rejected:<reader>``, ``told-by:<agent>``)."""
+ESTIMATOR_MAX = 32
+HLC_MAX = 64
+"""``<ntp64>/<zenoh id>``: at most 20 digits, a slash and 32 hex digits."""
+TEXT_MAX = 2048
+"""Free text for people (a reader-down's reason)."""
+TILES_MAX = 65_536
+
+Seq = Annotated[int, msgspec.Meta(ge=0, le=SEQ_MAX)]
+Time = Annotated[float, msgspec.Meta(ge=0.0, le=TIME_MAX_S)]
+Coordinate = Annotated[float, msgspec.Meta(ge=-COORDINATE_MAX_CM, le=COORDINATE_MAX_CM)]
+Heading = Annotated[float, msgspec.Meta(ge=0.0, le=360.0)]
+"""``[0, 360]``: 360 is 0 (what floating point's ``% 360`` makes of a tiny negative angle)."""
+Sigma = Annotated[float, msgspec.Meta(ge=0.0, le=SIGMA_MAX)]
+Distance = Annotated[float, msgspec.Meta(ge=0.0, le=COORDINATE_MAX_CM)]
+Name = Annotated[str, msgspec.Meta(max_length=NAME_MAX)]
+Id = Annotated[str, msgspec.Meta(min_length=1, max_length=NAME_MAX)]
+Hlc = Annotated[str, msgspec.Meta(max_length=HLC_MAX)]
+Readers = Annotated[tuple[Name, ...], msgspec.Meta(max_length=LIST_MAX)]
+Flags = Annotated[tuple[Annotated[str, msgspec.Meta(max_length=FLAG_MAX)], ...], msgspec.Meta(max_length=LIST_MAX)]
+Estimator = Annotated[str, msgspec.Meta(max_length=ESTIMATOR_MAX)]
+Text = Annotated[str, msgspec.Meta(max_length=TEXT_MAX)]
+Tile = Annotated[int, msgspec.Meta(ge=0, le=2**31 - 1)]
+Count = Annotated[int, msgspec.Meta(ge=0, le=SEQ_MAX)]
 
 # ---------------------------------------------------------------- shared fields
 
@@ -36,9 +82,9 @@ class Sequenced(msgspec.Struct, frozen=True):
     (for context events: the context agent's own events); ``time`` is when it happened.
     """
 
-    object: str
-    seq: int
-    time: float
+    object: Id
+    seq: Seq
+    time: Time
 
 
 class Stamped(Sequenced, frozen=True, kw_only=True):
@@ -48,7 +94,7 @@ class Stamped(Sequenced, frozen=True, kw_only=True):
     last, after the fields of each event.
     """
 
-    hlc: str = ""
+    hlc: Hlc = ""
 
 
 # ---------------------------------------------------------------- reads
@@ -92,16 +138,16 @@ class Pose(Sequenced, frozen=True, tag="pose", tag_field="type"):
     ``"rejected:R3"``.
     """
 
-    x: float
-    y: float
-    heading: float | None
-    sigma_xy: float
-    sigma_heading: float | None
-    readers: tuple[str, ...]
-    estimator: str
-    hlc: str = ""
-    quality: tuple[str, ...] = ()
-    room: str = ""
+    x: Coordinate
+    y: Coordinate
+    heading: Heading | None
+    sigma_xy: Sigma
+    sigma_heading: Sigma | None
+    readers: Readers
+    estimator: Estimator
+    hlc: Hlc = ""
+    quality: Flags = ()
+    room: Name = ""
 
 
 # ---------------------------------------------------------------- object events
@@ -117,8 +163,8 @@ class ObjectMoved(Stamped, frozen=True, tag="object-moved", tag_field="type"):
     """The pose changed beyond the agent's movement threshold."""
 
     pose: Pose
-    distance: float = 0.0
-    turn: float = 0.0
+    distance: Distance = 0.0
+    turn: Annotated[float, msgspec.Meta(ge=-360.0, le=360.0)] = 0.0
 
 
 class ObjectPlaced(Stamped, frozen=True, tag="object-placed", tag_field="type"):
@@ -136,14 +182,14 @@ class ObjectLifted(Stamped, frozen=True, tag="object-lifted", tag_field="type"):
 class ReaderDown(Stamped, frozen=True, tag="reader-down", tag_field="type"):
     """A reader failed (port error, timeouts); the agent goes on with the others."""
 
-    reader: str
-    reason: str = ""
+    reader: Name
+    reason: Text = ""
 
 
 class ReaderUp(Stamped, frozen=True, tag="reader-up", tag_field="type"):
     """A reader that was down answers again."""
 
-    reader: str
+    reader: Name
 
 
 ObjectEvent = ObjectAppeared | ObjectMoved | ObjectPlaced | ObjectLifted | ReaderDown | ReaderUp
@@ -155,33 +201,33 @@ ObjectEvent = ObjectAppeared | ObjectMoved | ObjectPlaced | ObjectLifted | Reade
 
 
 class ZoneEntered(Stamped, frozen=True, tag="zone-entered", tag_field="type"):
-    zone: str
+    zone: Name
 
 
 class ZoneLeft(Stamped, frozen=True, tag="zone-left", tag_field="type"):
-    zone: str
+    zone: Name
 
 
 class ProximityBegan(Stamped, frozen=True, tag="proximity-began", tag_field="type"):
-    other: str
-    distance: float
+    other: Name
+    distance: Distance
 
 
 class ProximityEnded(Stamped, frozen=True, tag="proximity-ended", tag_field="type"):
-    other: str
-    distance: float
+    other: Name
+    distance: Distance
 
 
 class FacingBegan(Stamped, frozen=True, tag="facing-began", tag_field="type"):
     """``object``'s front points at ``target`` (an object or a zone, see ``target_kind``)."""
 
-    target: str
-    target_kind: str = "object"
+    target: Name
+    target_kind: Name = "object"
 
 
 class FacingEnded(Stamped, frozen=True, tag="facing-ended", tag_field="type"):
-    target: str
-    target_kind: str = "object"
+    target: Name
+    target_kind: Name = "object"
 
 
 class ObjectLost(Stamped, frozen=True, tag="object-lost", tag_field="type"):
@@ -197,15 +243,15 @@ ContextEvent = ZoneEntered | ZoneLeft | ProximityBegan | ProximityEnded | Facing
 class PlayerEntered(Stamped, frozen=True, tag="player-entered", tag_field="type"):
     """A player's tag was read on a floor tile. ``object`` is the player id."""
 
-    floor: str
-    tile: int
-    tag: str
+    floor: Name
+    tile: Tile
+    tag: Name
 
 
 class PlayerLeft(Stamped, frozen=True, tag="player-left", tag_field="type"):
-    floor: str
-    tile: int
-    tag: str
+    floor: Name
+    tile: Tile
+    tag: Name
 
 
 FloorEvent = PlayerEntered | PlayerLeft
@@ -213,21 +259,21 @@ FloorEvent = PlayerEntered | PlayerLeft
 
 
 class TileOccupancy(msgspec.Struct, frozen=True):
-    tile: int
-    player: str
-    tag: str
+    tile: Tile
+    player: Name
+    tag: Name
 
 
 class Occupancy(msgspec.Struct, frozen=True, tag="occupancy", tag_field="type"):
     """The floor's state after one scan cycle (``<prefix>/floor/<floor>/occupancy``)."""
 
-    floor: str
-    seq: int
-    time: float
-    tiles: tuple[TileOccupancy, ...] = ()
-    cycle_ms: float = 0.0
-    errors: int = 0
-    hlc: str = ""
+    floor: Name
+    seq: Seq
+    time: Time
+    tiles: Annotated[tuple[TileOccupancy, ...], msgspec.Meta(max_length=TILES_MAX)] = ()
+    cycle_ms: Annotated[float, msgspec.Meta(ge=0.0, le=TIME_MAX_S)] = 0.0
+    errors: Count = 0
+    hlc: Hlc = ""
 
 
 # ---------------------------------------------------------------- terminals over tag grids

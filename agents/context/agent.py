@@ -15,6 +15,11 @@ derived events are only published for changes after it.
 Sequence numbers of context events start at the agent's start time in
 milliseconds since the Unix epoch, so a restarted agent continues above the
 numbers of its previous run and the history store keeps both.
+
+Every sample is admitted by the agent's :class:`~roomsense.protocol.validation.Admission`
+before it counts (see :mod:`.intake`): refusals are counted per reason and key and
+shown in ``context/stats`` with the samples held for a token and the objects that
+more than one source tried to speak for.
 """
 
 from __future__ import annotations
@@ -30,6 +35,7 @@ from roomsense.agents.runtime import Agent, Bus, GarbageCounter, Item, Request, 
 from roomsense.agents.runtime.kqml import serve_kqml
 from roomsense.kqml.server import KqmlServerThread
 from roomsense.protocol.deployment import Deployment
+from roomsense.protocol.validation import Admission
 
 from .intake import Intake, TokenChange
 from .kqml_provider import ZenohContextProvider
@@ -48,7 +54,8 @@ class ContextAgent(Agent):
     """Keeps the room's context from the live streams; publishes derived events; serves ``context/**`` and KQML.
 
     ``kqml_address`` (host, port) makes :meth:`run` serve the KQML facilitator there
-    after the rebuild; ``None`` serves none.
+    after the rebuild; ``None`` serves none. ``validate=False`` takes every sample as it
+    comes, without the admission's checks (only for measuring what they cost).
     """
 
     kind = "context"
@@ -63,6 +70,7 @@ class ContextAgent(Agent):
         facing_tick_s: float = 0.05,
         rebuild_timeout_s: float = 2.0,
         kqml_address: tuple[str, int] | None = None,
+        validate: bool = True,
     ) -> None:
         super().__init__(deployment, agent_id)
         self.facing_tick_s = facing_tick_s
@@ -75,7 +83,9 @@ class ContextAgent(Agent):
         self.published = 0
         self.provider: ZenohContextProvider | None = None
         self.kqml_server: KqmlServerThread | None = None
-        self._intake = Intake(self.state, self.keys, self.garbage)
+        self.admission: Admission | None = Admission(deployment) if validate else None
+        """What every sample goes through before it counts (``None``: nothing, see ``validate``)."""
+        self._intake = Intake(self.state, self.keys, self.garbage, self.admission)
         self._watchers = Watchers()
         self._stamps: dict[str, zenoh.Timestamp] = {}
         self._ready = threading.Event()
@@ -100,7 +110,16 @@ class ContextAgent(Agent):
             bus.subscribe(key, self.ingest.on_sample)
         for kind in TOKEN_KINDS:
             bus.watch_tokens(keys.agent(kind, "*"), self._on_token)
+        if self.admission is not None:
+            self._learn_tokens(bus)
         bus.serve(keys.context_queryable(), self._answer, name="context-queries")
+
+    def _learn_tokens(self, bus: Bus) -> None:
+        """The tokens alive now, queued as appearances (the watch sees only changes): samples wait for them."""
+        for kind in TOKEN_KINDS:
+            for reply in bus.session.liveliness().get(bus.keys.agent(kind, "*"), timeout=self.rebuild_timeout_s):
+                if reply.ok is not None:
+                    self.ingest.push(TokenChange(str(reply.ok.key_expr), True))
 
     def run(self, stop: threading.Event) -> None:
         """Rebuild from the live agents, serve KQML if asked, then wait for the stop."""
@@ -164,7 +183,7 @@ class ContextAgent(Agent):
         try:
             room = gather(self.session, self.keys, self.rebuild_timeout_s, self.garbage)
             with self.lock:
-                restored = restore(self.state, room, self.keys, self.garbage)
+                restored = restore(self.state, room, self.keys, self.garbage, self.admission, time.time())
                 self._stamps.clear()
         finally:
             self._ready.set()
@@ -187,7 +206,11 @@ class ContextAgent(Agent):
             self._watchers.notify(changed)
 
     def _tick(self) -> None:
+        provider = self.provider
+        if provider is not None:
+            provider.check_reporters()
         with self.lock:
+            self._intake.tick()
             events = self.state.evaluate_facing()
             changed = self._take_changed()
         self._publish(events)
@@ -227,10 +250,14 @@ class ContextAgent(Agent):
             return answer(self.state, path, params, stats=self.stats)
 
     def stats(self) -> dict[str, Any]:
+        """The agent's counters (``context/stats``; the caller holds :attr:`lock`)."""
+        admission = {} if self.admission is None else self.admission.stats()
         return {
             "received": self.ingest.received,
             "dropped": self.ingest.dropped,
             "pending": self.ingest.pending,
             "published": self.published,
             "garbage": dict(self.garbage.by_reason),
+            "refused": self.garbage.snapshot(),
+            **admission,
         }

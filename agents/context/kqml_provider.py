@@ -17,17 +17,31 @@ Tell: ``(pose obj x y heading [sigma_cm])`` is published as a :class:`Pose` on
 state, the history store and every other subscriber like any pose);
 ``(lifted obj)`` publishes an ``ObjectLifted`` event. Untell of a pose means
 the object no longer stands there: an ``ObjectLifted`` event with that pose.
-Derived predicates cannot be told. Told objects get a sequence counter that
-starts at the time in milliseconds, like an object agent's.
+Derived predicates cannot be told.
+
+Only the object's reporter speaks for it: a tell about ``obj`` is taken from the
+KQML agent the deployment names as ``kqml_reporter`` of ``obj`` in ``[[objects]]``,
+on the connection that registered that name, and only while ``obj`` has no live
+agent of its own; anything else is refused with an ``error`` that says why (and
+counted in ``context/stats`` like any refused sample). While the reporter's
+connection stays registered, the context agent holds ``obj``'s liveliness token
+``agents/object/<obj>`` on its behalf (declared at its first accepted tell,
+undeclared when the connection goes or unregisters), so the context, the
+history store and everyone else see a told object like any other. A told pose
+is validated like any sample (heading taken modulo 360) and gets the object's
+next sequence number: one above the last the context knows of it, or the time in
+milliseconds at the first tell of this run, like an object agent's start.
 """
 
 from __future__ import annotations
 
 import asyncio
+import logging
 import math
 import threading
 import time
 from collections.abc import Callable, Collection
+from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any
 
 import msgspec
@@ -35,15 +49,18 @@ import numpy as np
 import zenoh
 
 from roomsense.kqml.errors import FactRejected, ProviderError, UnknownPredicate
-from roomsense.kqml.provider import Unwatch, WatchCallback
+from roomsense.kqml.provider import Teller, Unwatch, WatchCallback
 from roomsense.protocol.errors import KeyExprError
 from roomsense.protocol.keys import check_chunk
 from roomsense.protocol.messages import ObjectLifted, Pose
+from roomsense.protocol.validation import SampleRefused, reasons, stamp_of
 
 from .watchers import Watchers
 
 if TYPE_CHECKING:
     from .agent import ContextAgent
+
+log = logging.getLogger(__name__)
 
 PREDICATES = ("pose", "in-zone", "near", "facing", "on-tile", "location", "lost", "trajectory", "where-at")
 _AFFECTS = {
@@ -69,6 +86,15 @@ def _matches(fact: tuple[Any, ...], args: tuple[Any, ...]) -> bool:
     return all(bound is None or bound == value for bound, value in zip(args, fact, strict=True))
 
 
+@dataclass
+class _Told:
+    """An object the context speaks for on its reporter's behalf: its token and the reporter's connection."""
+
+    reporter: str
+    token: zenoh.LivelinessToken
+    holds: Callable[[], bool]
+
+
 class ZenohContextProvider:
     """Answers from a :class:`ContextAgent`'s state; history questions go to ``<prefix>/history/**`` over Zenoh."""
 
@@ -86,7 +112,10 @@ class ZenohContextProvider:
         self._pending_lock = threading.Lock()
         self._timer: threading.Timer | None = None
         self._unwatch_agent: Callable[[], None] | None = None
+        self._told: dict[str, _Told] = {}
+        self._told_lock = threading.Lock()
         self.told = 0
+        self.refused = 0
 
     # ---------------------------------------------------------------- asking
 
@@ -199,61 +228,177 @@ class ZenohContextProvider:
     # ---------------------------------------------------------------- telling
 
     def _next_seq(self, object_id: str) -> int:
-        with self._seq_lock:
-            seq = max(self._seqs.get(object_id, 0) + 1, int(time.time() * 1000))
-            self._seqs[object_id] = seq
-            return seq
+        """One above the last seq of ``object_id`` this provider used or the context knows; else the time in ms.
 
-    def _pose_of(self, fact: tuple[Any, ...], sender: str) -> Pose:
+        Only :meth:`_used` takes it, once the message is valid: a refused tell leaves no hole in the numbers.
+        """
+        with self.agent.lock:
+            known = self.agent.state.tracked(object_id).pose if object_id in self.agent.state else None
+        with self._seq_lock:
+            last = self._seqs.get(object_id)
+            if last is None:
+                last = max(int(time.time() * 1000) - 1, known.seq if known is not None else -1)
+            elif known is not None:
+                last = max(last, known.seq)
+            return last + 1
+
+    def _used(self, object_id: str, seq: int) -> None:
+        with self._seq_lock:
+            self._seqs[object_id] = max(seq, self._seqs.get(object_id, seq))
+
+    def _object_of(self, fact: tuple[Any, ...]) -> str:
+        obj = fact[1] if len(fact) > 1 else None
+        if not isinstance(obj, str):
+            raise FactRejected(f"the object of a told ({fact[0]} …) must be a symbol, got {obj!r}")
+        return self._chunk(obj)
+
+    def _refuse(self, object_id: str, reason: str, message: str) -> FactRejected:
+        self.refused += 1
+        self.agent.garbage.count(self.keys.object_pose(object_id), reason, message)
+        return FactRejected(message)
+
+    def _authorise(self, object_id: str, teller: Teller) -> None:
+        """Only ``object_id``'s reporter, on its own registered connection, while no agent of its own lives."""
+        configured = next((o for o in self.agent.deployment.objects if o.id == object_id), None)
+        reporter = "" if configured is None else configured.kqml_reporter
+        if configured is None:
+            raise self._refuse(
+                object_id,
+                reasons.NOT_REPORTER,
+                f"{object_id} is not in the deployment's [[objects]]: only a listed object with a kqml_reporter"
+                " can be told about over KQML",
+            )
+        if not reporter:
+            raise self._refuse(
+                object_id,
+                reasons.NOT_REPORTER,
+                f"{object_id} names no KQML reporter (kqml_reporter of {object_id} in [[objects]]): only its own"
+                " agent speaks for it",
+            )
+        if teller.name.lower() != reporter.lower() or not teller.registered or not teller.holds():
+            raise self._refuse(
+                object_id,
+                reasons.NOT_REPORTER,
+                f"only the KQML agent registered as {reporter} may tell about {object_id}; this is"
+                f" {teller.name or 'an unnamed connection'}{'' if teller.registered else ', not registered'}",
+            )
+        with self._told_lock:
+            ours = object_id in self._told
+        admission = self.agent.admission
+        if not ours and admission is not None:
+            with self.agent.lock:
+                alive = admission.sources.alive(object_id)
+            if alive:
+                raise self._refuse(
+                    object_id,
+                    reasons.HAS_AGENT,
+                    f"{object_id} has a live agent of its own (its token agents/object/{object_id} lives): that"
+                    " agent speaks for it, KQML tells about it are refused",
+                )
+
+    def _speak_for(self, object_id: str, teller: Teller) -> None:
+        """Hold ``object_id``'s liveliness token for its reporter (once, until the reporter's connection goes)."""
+        with self._told_lock:
+            if object_id in self._told:
+                return
+            token = self.session.liveliness().declare_token(self.keys.agent("object", object_id))
+            self._told[object_id] = _Told(teller.name, token, teller.holds)
+        log.info("KQML agent %s reports %s: the context holds its token on its behalf", teller.name, object_id)
+
+    def check_reporters(self) -> None:
+        """Undeclare the tokens of told objects whose reporter's connection went or unregistered."""
+        with self._told_lock:
+            gone = [(o, told) for o, told in self._told.items() if not told.holds()]
+            for object_id, _ in gone:
+                del self._told[object_id]
+        for object_id, told in gone:
+            told.token.undeclare()
+            log.info("KQML agent %s is gone: %s's token is undeclared", told.reporter, object_id)
+
+    def _pose_of(self, fact: tuple[Any, ...], teller: Teller) -> tuple[Pose, zenoh.Timestamp]:
         if len(fact) not in (5, 6):
             raise FactRejected(f"a told pose is (pose obj x y heading [sigma_cm]), got {len(fact) - 1} arguments")
         _, obj, x, y, heading, *sigma = fact
-        if not isinstance(obj, str):
-            raise FactRejected(f"the object of a told pose must be a symbol, got {obj!r}")
-        self._chunk(obj)
+        object_id = self._object_of(fact)
         heading_value = None if heading in (None, "nil", "NIL") else _number(heading, "heading") % 360.0
         sigma_xy = _number(sigma[0], "sigma_cm") if sigma else 0.0
-        now, hlc, _ = self.bus.stamp()
-        return Pose(
+        x_value, y_value = _number(x, "x"), _number(y, "y")
+        self._authorise(object_id, teller)
+        now, hlc, timestamp = self.bus.stamp()
+        pose = Pose(
             object=obj,
-            seq=self._next_seq(obj),
+            seq=self._next_seq(object_id),
             time=now,
-            x=_number(x, "x"),
-            y=_number(y, "y"),
+            x=x_value,
+            y=y_value,
             heading=heading_value,
             sigma_xy=sigma_xy,
             sigma_heading=None,
             readers=(),
             estimator="kqml",
             hlc=hlc,
-            quality=(f"told-by:{sender}",) if sender else (),
+            quality=(f"told-by:{teller.name}",) if teller.name else (),
         )
+        self._validate(object_id, pose, hlc)
+        return pose, timestamp
+
+    def _validate(self, object_id: str, message: Any, hlc: str) -> None:
+        admission = self.agent.admission
+        if admission is None:
+            return
+        stamp = stamp_of(hlc)
+        try:
+            checked = admission.validator.recheck(message)
+            with self.agent.lock:
+                if isinstance(checked, Pose):
+                    admission.validator.check_pose(checked, time.time(), None if stamp is None else stamp[0])
+                else:
+                    admission.validator.check_event(checked, time.time(), None if stamp is None else stamp[0])
+        except SampleRefused as refused:
+            raise self._refuse(
+                object_id,
+                refused.reason,
+                f"a told {message.__struct_config__.tag} of {object_id} is refused: {refused}",
+            ) from None
 
     async def tell(self, fact: tuple[Any, ...], *, sender: str) -> None:
+        """A tell from a bridge that does not say who tells: taken as from an unregistered ``sender``."""
+        await self.tell_by(fact, teller=Teller(sender))
+
+    async def untell(self, fact: tuple[Any, ...], *, sender: str) -> None:
+        await self.untell_by(fact, teller=Teller(sender))
+
+    async def tell_by(self, fact: tuple[Any, ...], *, teller: Teller) -> None:
         predicate = fact[0] if fact else None
         if predicate == "pose":
-            pose = self._pose_of(fact, sender)
-            self.bus.put(self.keys.object_pose(pose.object), pose)
+            pose, timestamp = self._pose_of(fact, teller)
+            self._used(pose.object, pose.seq)
+            self._speak_for(pose.object, teller)
+            self.bus.put(self.keys.object_pose(pose.object), pose, timestamp=timestamp)
         elif predicate == "lifted" and len(fact) == 2 and isinstance(fact[1], str):
-            self._lift(self._chunk(fact[1]))
+            self._lift(self._object_of(fact), teller)
         elif predicate in PREDICATES:
             raise FactRejected(f"({predicate} …) is derived from poses; tell (pose obj x y heading) instead")
         else:
             raise UnknownPredicate(str(predicate), ("pose", "lifted"))
         self.told += 1
 
-    async def untell(self, fact: tuple[Any, ...], *, sender: str) -> None:
+    async def untell_by(self, fact: tuple[Any, ...], *, teller: Teller) -> None:
         if not fact or fact[0] != "pose" or len(fact) < 2 or not isinstance(fact[1], str):
             raise FactRejected("only (pose obj …) can be untold")
-        self._lift(self._chunk(fact[1]))
+        self._lift(self._object_of(fact), teller)
 
-    def _lift(self, object_id: str) -> None:
+    def _lift(self, object_id: str, teller: Teller) -> None:
+        self._authorise(object_id, teller)
         last: Pose | None = None
         with self.agent.lock:
             if object_id in self.agent.state:
                 last = self.agent.state.tracked(object_id).pose
         now, hlc, timestamp = self.bus.stamp()
         event = ObjectLifted(object=object_id, seq=self._next_seq(object_id), time=now, last=last, hlc=hlc)
+        self._validate(object_id, event, hlc)
+        self._used(object_id, event.seq)
+        self._speak_for(object_id, teller)
         self.bus.put(self.keys.object_events(object_id), event, timestamp=timestamp)
 
     # ---------------------------------------------------------------- watching
@@ -285,6 +430,7 @@ class ZenohContextProvider:
         self._watchers.notify(changed)
 
     def close(self) -> None:
+        """Stop watching the agent and undeclare the tokens held for reporters."""
         with self._pending_lock:
             if self._timer is not None:
                 self._timer.cancel()
@@ -292,3 +438,10 @@ class ZenohContextProvider:
             unwatch, self._unwatch_agent = self._unwatch_agent, None
         if unwatch is not None:
             unwatch()
+        with self._told_lock:
+            told, self._told = self._told, {}
+        for entry in told.values():
+            try:
+                entry.token.undeclare()
+            except Exception as exc:  # gone with its session
+                log.debug("undeclaring a reporter's token: %s", exc)

@@ -5,6 +5,12 @@ object agent's latest pose and recent events, one ``floor/*/state`` get each
 floor's occupancy. Everything is gathered first (:func:`gather`) and applied in
 one step (:func:`restore`), so the agent can apply it under its lock and a query
 sees the state either before or after the rebuild, never half of it.
+
+With an :class:`~roomsense.protocol.validation.Admission`, the tokens found are
+the admission's too, and a state reply counts only as a replayed message does: an
+object with a live token, the reply from the session whose messages it holds, each
+message valid. The session that answered for a live, unbound object is bound to it,
+so the object's next sample from that session counts at once.
 """
 
 from __future__ import annotations
@@ -18,6 +24,7 @@ from roomsense.agents.runtime import GarbageCounter
 from roomsense.protocol.errors import KeyExprError
 from roomsense.protocol.keys import Keys
 from roomsense.protocol.messages import ObjectEvent, Occupancy, Pose
+from roomsense.protocol.validation import Admission, SampleRefused, reasons, source_id
 
 from .state import ContextState
 
@@ -31,6 +38,8 @@ class StateSnapshot(msgspec.Struct, forbid_unknown_fields=False):
     object: str
     pose: Pose | None = None
     messages: list[Pose | ObjectEvent] = []
+    replier: str = ""
+    """The Zenoh id of the session that answered (not part of the reply: set by :func:`gather`)."""
 
 
 class FloorSnapshot(msgspec.Struct, forbid_unknown_fields=False):
@@ -66,9 +75,14 @@ def gather(session: zenoh.Session, keys: Keys, timeout_s: float, garbage: Garbag
         if reply.ok is None:
             continue
         try:
-            room.objects.append(_snapshot.decode(reply.ok.payload.to_bytes()))
+            snapshot = _snapshot.decode(reply.ok.payload.to_bytes())
         except (msgspec.DecodeError, msgspec.ValidationError) as exc:
             garbage.count(str(reply.ok.key_expr), "undecodable state reply", str(exc))
+            continue
+        replier = reply.replier_id
+        if replier is not None:
+            snapshot.replier = str(replier.zid)
+        room.objects.append(snapshot)
     for reply in session.get(keys.floor("*", "state"), timeout=timeout_s):
         if reply.ok is None:
             continue
@@ -82,21 +96,43 @@ def gather(session: zenoh.Session, keys: Keys, timeout_s: float, garbage: Garbag
     return room
 
 
-def restore(state: ContextState, room: LiveRoom, keys: Keys, garbage: GarbageCounter) -> int:
+def restore(
+    state: ContextState,
+    room: LiveRoom,
+    keys: Keys,
+    garbage: GarbageCounter,
+    admission: Admission | None = None,
+    now: float = 0.0,
+) -> int:
     """Apply what the live agents answered, silently; returns how many objects got a pose back.
 
     The derived events this makes are dropped and :attr:`ContextState.changed` is cleared:
-    events are published only for changes after the rebuild.
+    events are published only for changes after the rebuild. ``now`` is the receiver's clock
+    for the admission's checks.
     """
     for occupancy in room.floors:
         state.apply_occupancy(occupancy)
     for kind, key in room.tokens:
         try:
-            state.set_token(keys.parse_agent_key(key)[1], True, kind=kind)
+            object_id = keys.parse_agent_key(key)[1]
         except KeyExprError as exc:
             garbage.count(key, "bad token key", str(exc))
+            continue
+        state.set_token(object_id, True, kind=kind)
+        if admission is not None:
+            released = admission.token(kind, object_id, True, now)
+            for message, arrival in released.accepted:
+                if isinstance(message, Pose):
+                    state.update_pose(message, arrival)
+                else:
+                    state.apply_object_event(message, arrival)
+            for refused_key, refused in released.refused:
+                garbage.count(refused_key, refused.reason, str(refused))
     restored: set[str] = set()
     for snapshot in room.objects:
+        key = _state_key(keys, snapshot.object)
+        if admission is not None and not _admitted(snapshot, admission, key, garbage, now):
+            continue
         after = -1
         if snapshot.pose is not None:
             state.update_pose(snapshot.pose)
@@ -109,3 +145,35 @@ def restore(state: ContextState, room: LiveRoom, keys: Keys, garbage: GarbageCou
     state.evaluate_facing()
     state.changed.clear()
     return len(restored)
+
+
+def _state_key(keys: Keys, object_id: str) -> str:
+    """The key a state reply counts under (an id that is no key chunk is counted under the wildcard)."""
+    try:
+        return keys.object_state(object_id)
+    except KeyExprError:
+        return keys.object_state("*")
+
+
+def _admitted(snapshot: StateSnapshot, admission: Admission, key: str, garbage: GarbageCounter, now: float) -> bool:
+    """Whether a state reply counts; its refused messages are dropped from it (and counted)."""
+    object_id = snapshot.object
+    try:
+        if not admission.sources.alive(object_id):
+            raise SampleRefused(reasons.NO_AGENT, f"a state reply for {object_id!r}, whose agent's token is not live")
+        if snapshot.pose is not None:
+            admission.replayed(object_id, snapshot.pose, now, replier=snapshot.replier)
+    except SampleRefused as refused:
+        garbage.count(key, refused.reason, str(refused))
+        return False
+    kept: list[Pose | ObjectEvent] = []
+    for message in snapshot.messages:
+        try:
+            admission.replayed(object_id, message, now, replier=snapshot.replier)
+        except SampleRefused as refused:
+            garbage.count(key, refused.reason, str(refused))
+            continue
+        kept.append(message)
+    snapshot.messages = kept
+    admission.sources.bind(object_id, source_id(snapshot.replier), now)
+    return True

@@ -5,13 +5,15 @@ module              what
 ==================  ===================================================================
 :mod:`.agent`       :class:`~.agent.HistoryAgent`, the agent that ties the parts together
 :mod:`.ingest`      samples → rows, sequence numbers per object
-:mod:`.backfill`    gap repair from the object agents' rings; lost vs. restarted
+:mod:`.backfill`    gap repair from the object agents' rings; lost vs. restarted (``seq_base``)
 :mod:`.gaps`        which numbers of each object are missing
-:mod:`.store`       rows committed in batches into a backend
+:mod:`.store`       rows committed in batches into a backend; the spool, the health check
+:mod:`.health`      what is wrong with the store now, since when, and past incidents
+:mod:`.quarantine`  rows the store could not take, set aside with the reason
 :mod:`.backends`    the storage interface, :func:`~.backends.open_backend`, SQLite, PostgreSQL
 :mod:`.queries`     answers to ``<prefix>/history/**``
 :mod:`.timeparse`   times and ``_time`` ranges of queries
-:mod:`.records`     the rows
+:mod:`.records`     the rows, and what makes one storable
 :mod:`.errors`      the store's exception hierarchy
 ==================  ===================================================================
 """

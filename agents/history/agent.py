@@ -6,24 +6,39 @@ Its parts, each in a module of its own:
   sequence numbers (one counter per object over its pose and event streams);
 * :class:`~.backfill.Backfiller` asks the object agents' rings for what a jump
   left out, at start for every live object agent, whenever an object agent's
-  token appears and when an object is first seen (its whole ring), so a restart
-  of either side loses nothing the rings still hold;
+  token appears, when an object is first seen (its whole ring), when the
+  database takes writes again after dropping rows, and when a deleted or
+  replaced database was opened anew, so a restart of either side loses
+  nothing the rings still hold;
 * :class:`~.store.HistoryStore` commits the rows in batches into a
-  :class:`~.backends.HistoryBackend` (SQLite or PostgreSQL);
+  :class:`~.backends.HistoryBackend` (SQLite or PostgreSQL), quarantines rows it
+  cannot store, spools while the database refuses writes and checks the
+  database's health;
 * :class:`~.queries.HistoryQueries` answers ``<prefix>/history/**``.
+
+Liveliness tokens of object agents and terminals go to the ingest (which source
+speaks for which object: it judges live samples and the messages of state replies
+alike) and start backfills. At close, :meth:`HistoryAgent.quiesce`
+waits until nothing has arrived for :data:`QUIET_S` (at most :data:`QUIESCE_MAX_S`)
+so a stopping room's last samples are stored; :meth:`HistoryAgent.stop` then
+commits and says what it could not store.
 """
 
 from __future__ import annotations
 
 import logging
 import threading
+import time
 from typing import Any
+
+import zenoh
 
 from roomsense.agents.runtime import Agent, Bus, GarbageCounter, Request
 from roomsense.protocol.deployment import Deployment
+from roomsense.protocol.errors import KeyExprError
 
 from .backends import HistoryBackend
-from .backfill import Backfiller
+from .backfill import Backfiller, MessageCheck
 from .gaps import GapTracker
 from .ingest import HistoryIngest
 from .queries import HistoryQueries
@@ -31,12 +46,23 @@ from .store import HistoryStore
 
 log = logging.getLogger(__name__)
 
+TOKEN_KINDS = ("object", "terminal")
+"""The agents whose tokens the store follows: those that speak for objects."""
+QUIET_S = 0.3
+"""At close, the store waits until no sample arrived for this long …"""
+QUIESCE_MAX_S = 3.0
+"""… but not longer than this."""
+
 
 class HistoryAgent(Agent):
     """Stores what flows on the room's keys into ``backend`` and serves the history queryable.
 
     The backend is the caller's: it is read when the agent is made (the last
     stored number of every object) and stays open after :meth:`close`.
+    ``check`` validates the messages of the object agents' state replies
+    (see :data:`~.backfill.MessageCheck`); by default the ingest judges them
+    as it judges live samples, and checks that each was published by the agent
+    that answered, the one that speaks for the object.
     """
 
     kind = "history"
@@ -50,32 +76,56 @@ class HistoryAgent(Agent):
         backfill: bool = True,
         backfill_delay_s: float = 0.2,
         backfill_timeout_s: float = 3.0,
+        check: MessageCheck | None = None,
     ) -> None:
         super().__init__(deployment, agent_id)
         self.backend = backend
         self.garbage = GarbageCounter(log, "history")
         settings = deployment.history
-        self.store = HistoryStore(backend, batch_rows=settings.batch_rows, batch_ms=settings.batch_ms)
-        gaps = GapTracker(backend.last_seqs())
+        self.gaps = GapTracker(backend.last_seqs())
+        self.store = HistoryStore(
+            backend,
+            batch_rows=settings.batch_rows,
+            batch_ms=settings.batch_ms,
+            spool_rows=settings.spool_rows,
+            health_check_s=settings.health_check_s,
+            on_dropped=self._rows_dropped,
+            on_writable=self._writable_again,
+            on_fresh=self._database_is_new,
+        )
         self.backfiller = Backfiller(
             self.keys,
-            gaps,
+            self.gaps,
             self.store,
             self.garbage,
             enabled=backfill,
             delay_s=backfill_delay_s,
             timeout_s=backfill_timeout_s,
+            check=check,
         )
-        self.ingest = HistoryIngest(self.keys, gaps, self.store, self.garbage, on_gap=self.backfiller.request)
+        self.ingest = HistoryIngest(
+            self.keys,
+            self.gaps,
+            self.store,
+            self.garbage,
+            on_gap=self.backfiller.request,
+            deployment=self.deployment,
+        )
+        if check is None:
+            self.backfiller.check = self.ingest.check_replayed
         self.queries = HistoryQueries(backend, stats=self.stats)
 
     # ---------------------------------------------------------------- hooks
 
     def declare(self, bus: Bus) -> None:
         self.store.open()
+        # Token changes are watched before the ingest asks for the live tokens: none falls between the two.
+        tokens = bus.worker(self._on_token, name="history-tokens")
+        for kind in TOKEN_KINDS:
+            bus.watch_tokens(self.keys.agent(kind, "*"), tokens.push)
         self.ingest.declare(bus)
         bus.serve(self.keys.history_queryable(), self._answer, name="history-queries")
-        self.backfiller.declare(bus)
+        self.backfiller.start(bus.session)
 
     def run(self, stop: threading.Event) -> None:
         """Backfill every live object agent, then wait for the stop."""
@@ -83,6 +133,20 @@ class HistoryAgent(Agent):
             live = self.backfill_live_objects()
             log.info("history store %s: backfilling %d live objects", self.agent_id, len(live))
         stop.wait()
+
+    def quiesce(self) -> None:
+        """Wait for what is on its way: until no sample came for :data:`QUIET_S`, at most :data:`QUIESCE_MAX_S`."""
+        deadline = time.monotonic() + QUIESCE_MAX_S
+        seen = self.ingest.received
+        quiet_since = time.monotonic()
+        while (now := time.monotonic()) < deadline:
+            if now - quiet_since >= QUIET_S:
+                return
+            time.sleep(0.02)
+            received = self.ingest.received
+            if received != seen:
+                seen, quiet_since = received, time.monotonic()
+        log.info("history store %s: samples still arrive after %.0f s; closing anyway", self.agent_id, QUIESCE_MAX_S)
 
     def stop(self) -> None:
         self.backfiller.stop()
@@ -94,6 +158,19 @@ class HistoryAgent(Agent):
     def _answer(self, request: Request) -> bytes:
         return self.queries.answer(request.path[1:], request.params)
 
+    # ---------------------------------------------------------------- tokens
+
+    def _on_token(self, sample: zenoh.Sample) -> None:
+        try:
+            kind, object_id = self.keys.parse_agent_key(str(sample.key_expr))
+        except KeyExprError as exc:
+            self.garbage.count(str(sample.key_expr), "bad token key", str(exc))
+            return
+        alive = sample.kind == zenoh.SampleKind.PUT
+        self.ingest.token_changed(kind, object_id, alive)
+        if alive and kind == "object":
+            self.backfiller.request(object_id)
+
     # ---------------------------------------------------------------- backfill
 
     def backfill_live_objects(self, timeout_s: float = 2.0) -> list[str]:
@@ -104,6 +181,26 @@ class HistoryAgent(Agent):
         """Ask ``object_id``'s ring for what the store misses, after ``delay_s`` (default: the agent's delay)."""
         self.backfiller.request(object_id, delay_s=delay_s)
 
+    def _rows_dropped(self, object_id: str, seqs: list[int]) -> None:
+        """A full spool dropped these numbers of ``object_id``: missing again, asked of its ring later."""
+        with self.gaps.lock:
+            self.gaps.get(object_id).unsee(seqs)
+
+    def _writable_again(self) -> None:
+        asked = self.backfiller.request_missing()
+        if asked:
+            log.info(
+                "history store %s: the database takes writes again; backfilling %d objects", self.agent_id, len(asked)
+            )
+
+    def _database_is_new(self) -> None:
+        """Another database is open (the old one was deleted or replaced): start from what it holds, refill."""
+        last = self.backend.last_seqs()
+        with self.gaps.lock:
+            self.gaps.reset(last)
+        if self.started and self.backfiller.enabled:
+            self.backfiller.live_objects()
+
     # ---------------------------------------------------------------- counters
 
     @property
@@ -113,6 +210,10 @@ class HistoryAgent(Agent):
     @property
     def duplicates(self) -> int:
         return self.store.duplicates
+
+    @property
+    def quarantined(self) -> int:
+        return self.store.quarantined
 
     @property
     def backfill_requests(self) -> int:
@@ -136,12 +237,17 @@ class HistoryAgent(Agent):
             "dropped": self.ingest.dropped,
             "inserted": self.inserted,
             "duplicates": self.duplicates,
+            "quarantined": self.quarantined,
             "pending": self.ingest.pending + self.store.pending,
             "garbage": dict(self.garbage.by_reason),
             "backfill_requests": self.backfill_requests,
             "backfilled": self.backfilled,
             "lost": self.lost,
             "restarts": self.restarts,
+            "lost_events": self.store.lost_events,
+            "spool": self.store.spool(),
+            **self.store.health.report(),
+            **self.ingest.validation_stats(),
         }
 
     def flush(self, timeout: float = 10.0) -> bool:

@@ -1,11 +1,19 @@
 """Gap repair: asking object agents' rings for the numbers the store missed, on a thread of its own.
 
-A gap (a jump in an object's numbers), a first sight of an object and an
-object agent's liveliness token appearing all ask for a backfill; shortly
-after (``delay_s``, so a burst of asks makes one query) the thread queries
-``objects/<id>/state?since=<n>;kind=all`` and stores the replies like live
-samples. Numbers the ring no longer holds are counted as lost; a jump wider
-than :data:`RESTART_JUMP` is the object agent's restart instead.
+A gap (a jump in an object's numbers), a first sight of an object, an object
+agent's liveliness token appearing, rows a full spool had to drop and a new
+database all ask for a backfill; shortly after (``delay_s``, so a burst of asks
+makes one query) the thread queries ``objects/<id>/state?since=<n>;kind=all`` and
+stores the replies like live samples. While the database refuses writes the
+backfill waits (what it fetched would only fill the spool).
+
+What the ring no longer holds is told apart truthfully. The reply says where the
+agent's numbering began this run (``seq_base``): the numbers between the last one
+the store has of an earlier run and that base were never published — a restart,
+counted in ``restarts``. Numbers published (within a run) that no ring holds any
+more are ``lost``. A reply without ``seq_base`` (an agent older than the field)
+falls back on the jump's width: one wider than :data:`RESTART_JUMP` is taken for
+a restart.
 """
 
 from __future__ import annotations
@@ -13,11 +21,12 @@ from __future__ import annotations
 import logging
 import threading
 import time
+from collections.abc import Callable
 
 import msgspec
 import zenoh
 
-from roomsense.agents.runtime import AgentError, Bus, GarbageCounter
+from roomsense.agents.runtime import AgentError, GarbageCounter
 from roomsense.protocol import codec
 from roomsense.protocol.errors import KeyExprError
 from roomsense.protocol.keys import Keys
@@ -30,7 +39,13 @@ from .store import HistoryStore
 log = logging.getLogger(__name__)
 
 RESTART_JUMP = 10_000
-"""A sequence jump wider than this is an object agent's restart (its numbers start at its start time in ms)."""
+"""For a state reply without ``seq_base`` only: a wider jump is taken for the agent's restart."""
+DEFER_S = 1.0
+"""How long a backfill waits before it looks again whether the database takes writes."""
+
+MessageCheck = Callable[[str, Pose | ObjectEvent, str | None], str | None]
+"""``check(object id, message, replier's Zenoh id)``: the reason a message of a state reply is refused (its seq,
+time, place, or a publisher that is not the object's agent), ``None`` when it is taken."""
 
 
 class StateReply(msgspec.Struct, forbid_unknown_fields=False):
@@ -39,6 +54,8 @@ class StateReply(msgspec.Struct, forbid_unknown_fields=False):
     object: str
     messages: list[Pose | ObjectEvent] = []
     seq: int | None = None
+    seq_base: int | None = None
+    """The agent's numbering this run starts above it (its first message is ``seq_base + 1``)."""
 
 
 _state_reply = msgspec.json.Decoder(StateReply)
@@ -57,6 +74,7 @@ class Backfiller:
         enabled: bool = True,
         delay_s: float = 0.2,
         timeout_s: float = 3.0,
+        check: MessageCheck | None = None,
     ) -> None:
         self.keys = keys
         self.gaps = gaps
@@ -65,28 +83,31 @@ class Backfiller:
         self.enabled = enabled
         self.delay_s = delay_s
         self.timeout_s = timeout_s
+        self.check = check
+        """Validates each message of a reply (seq, time, bounds, its source); ``None`` takes them all."""
         self.requests = 0
         """State queries sent."""
         self.backfilled = 0
         """Messages the replies held (stored, or counted as duplicates when the store had them)."""
+        self.refused = 0
+        """Messages of replies the check refused."""
         self.lost = 0
-        """Numbers no ring held any more."""
+        """Numbers an object agent published (within one run) that no ring held any more."""
         self.restarts = 0
-        """Jumps wider than :data:`RESTART_JUMP`: an object agent that restarted."""
+        """Restarts of object agents: jumps from an earlier run's last stored number to a new run's base."""
         self._session: zenoh.Session | None = None
         self._wanted: dict[str, float] = {}
         self._cond = threading.Condition()
         self._closing = False
         self._thread: threading.Thread | None = None
 
-    def declare(self, bus: Bus) -> None:
-        """Watch object agents' tokens and start the thread (nothing when backfill is off)."""
-        self._session = bus.session
+    def start(self, session: zenoh.Session) -> None:
+        """Start the thread (nothing when backfill is off)."""
+        self._session = session
         if not self.enabled:
             return
         with self._cond:
             self._closing = False
-        bus.watch_tokens(self.keys.agent("object", "*"), self._on_token)
         self._thread = threading.Thread(target=self._loop, name="history-backfill", daemon=True)
         self._thread.start()
 
@@ -110,6 +131,14 @@ class Backfiller:
             self._wanted[object_id] = min(due, self._wanted.get(object_id, due))
             self._cond.notify()
 
+    def request_missing(self) -> list[str]:
+        """Backfill every object with missing numbers (after the database takes writes again); returns their ids."""
+        with self.gaps.lock:
+            ids = self.gaps.with_missing()
+        for object_id in ids:
+            self.request(object_id, delay_s=0.0)
+        return ids
+
     def live_objects(self, timeout_s: float = 2.0) -> list[str]:
         """Ask every live object agent (by its liveliness token) for what the store misses; returns their ids."""
         if self._session is None:
@@ -125,16 +154,6 @@ class Backfiller:
         for object_id in ids:
             self.request(object_id, delay_s=0.0)
         return ids
-
-    def _on_token(self, sample: zenoh.Sample) -> None:
-        if sample.kind != zenoh.SampleKind.PUT:
-            return
-        try:
-            _, object_id = self.keys.parse_agent_key(str(sample.key_expr))
-        except KeyExprError as exc:
-            self.garbage.count(str(sample.key_expr), "bad token key", str(exc))
-            return
-        self.request(object_id)
 
     # ---------------------------------------------------------------- the thread
 
@@ -153,6 +172,9 @@ class Backfiller:
                 if self._closing:
                     return
             for object_id in due:
+                if not self.store.writable:
+                    self.request(object_id, delay_s=DEFER_S)
+                    continue
                 try:
                     self._fill(object_id)
                 except Exception:
@@ -168,49 +190,93 @@ class Backfiller:
         selector = f"{self.keys.object_state(object_id)}?since={since};kind=all"
         rows: list[Row] = []
         ring_last: int | None = None
+        seq_base: int | None = None
+        answered = False
         arrival = time.time()
         for reply in session.get(selector, timeout=self.timeout_s):
             if reply.ok is None:
                 error = reply.err.payload.to_bytes() if reply.err is not None else b""
                 log.info("backfill of %s: the agent answered an error: %s", object_id, error)
                 continue
+            key = str(reply.ok.key_expr)
             try:
                 state = _state_reply.decode(reply.ok.payload.to_bytes())
             except (msgspec.DecodeError, msgspec.ValidationError) as exc:
-                self.garbage.count(str(reply.ok.key_expr), "undecodable state reply", str(exc))
+                self.garbage.count(key, "undecodable state reply", str(exc))
                 continue
-            ring_last = state.seq
-            for message in state.messages:
-                if message.object != object_id:
-                    self.garbage.count(str(reply.ok.key_expr), "state reply names another object", message.object)
-                    continue
+            replier = None if reply.replier_id is None else str(reply.replier_id)
+            accepted = self._accepted(object_id, key, state, replier)
+            if accepted is None:
+                continue
+            answered = True
+            ring_last, seq_base = state.seq, state.seq_base
+            for message in accepted:
                 payload = codec.encode(message)
                 if isinstance(message, Pose):
                     rows.append(pose_row(message, payload, arrival))
                 else:
                     rows.append(event_row("object", object_id, message, payload, arrival))
+        if not answered:
+            return
         with self.gaps.lock:
             for row in rows:
                 self.gaps.see(object_id, row.seq)
             gaps = self.gaps.get(object_id)
             gaps.fresh = False
             before = [(lo, hi) for lo, hi in gaps.missing]
-            if ring_last is not None:
-                gaps.give_up(ring_last)
+            jumped = gaps.restart_at(seq_base) if seq_base is not None else 0
+            lost = gaps.give_up(ring_last) if ring_last is not None else 0
             after = [(lo, hi) for lo, hi in gaps.missing]
         self.store.submit(rows)
         self.backfilled += len(rows)
-        self._count_unrecovered(object_id, before, after)
+        if seq_base is None:
+            self._count_by_width(object_id, before, after)
+        else:
+            self._count(object_id, seq_base, jumped, lost)
         if rows:
             log.info("backfill of %s since %d: %d messages", object_id, since, len(rows))
 
-    def _count_unrecovered(self, object_id: str, before: list[tuple[int, int]], after: list[tuple[int, int]]) -> None:
-        """Numbers a backfill could not recover: small ranges are lost messages, huge ones restarts.
+    def _accepted(
+        self, object_id: str, key: str, state: StateReply, replier: str | None
+    ) -> list[Pose | ObjectEvent] | None:
+        """The messages of ``state`` the store takes; ``None`` when the whole reply is refused."""
+        if state.object != object_id:
+            self.garbage.count(key, "state reply names another object", state.object)
+            return None
+        accepted: list[Pose | ObjectEvent] = []
+        for message in state.messages:
+            if message.object != object_id:
+                self.garbage.count(key, "state reply names another object", message.object)
+                continue
+            reason = None if self.check is None else self.check(object_id, message, replier)
+            if reason is not None:
+                self.refused += 1
+                self.garbage.count(key, reason, f"seq {message.seq} of a state reply answered by {replier}")
+                continue
+            accepted.append(message)
+        if state.messages and not accepted:
+            return None  # nothing of it is believable: neither are its seq and seq_base
+        return accepted
 
-        An object agent numbers from its start time in milliseconds, so its restart
-        shows as a jump of at least the downtime in ms; a range wider than
-        :data:`RESTART_JUMP` is counted in ``restarts``, not in ``lost``.
-        """
+    def _count(self, object_id: str, seq_base: int, jumped: int, lost: int) -> None:
+        if jumped:
+            self.restarts += 1
+            log.info(
+                "%s: its agent restarted (numbers up to %d were never published; the new run counts on from %d)",
+                object_id,
+                seq_base,
+                seq_base + 1,
+            )
+        if lost:
+            self.lost += lost
+            log.warning(
+                "backfill of %s: %d sequence numbers its agent published are no longer in its ring (lost)",
+                object_id,
+                lost,
+            )
+
+    def _count_by_width(self, object_id: str, before: list[tuple[int, int]], after: list[tuple[int, int]]) -> None:
+        """Without ``seq_base``: a wide unrecovered range is taken for a restart, a narrow one for lost messages."""
         kept = set(after)
         for lo, hi in before:
             if (lo, hi) in kept:

@@ -23,3 +23,7 @@ class HistoryQueryError(HistoryError, QueryRefused, ValueError):
 
 class TimeSyntaxError(HistoryQueryError):
     """A time, duration or ``_time`` range could not be parsed; the message quotes it."""
+
+
+class StorageError(BackendError):
+    """The database cannot take writes right now (full, read-only, I/O error, unreachable); nothing was stored."""

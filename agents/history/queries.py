@@ -9,7 +9,8 @@ Keys (after ``<prefix>/history/``) and what they answer:
 * ``objects/<id>/events`` — the object's events in a range (``type=`` and ``stream=`` filter);
 * ``objects/<id>/zones`` — seconds spent in each zone within the range;
 * ``zones/<zone>/objects`` — the objects that were in the zone at some time in the range, with intervals;
-* ``stats`` — row counts and the store's counters.
+* ``stats`` — row counts, the store's counters, its spool and its health;
+* ``quarantine`` — the latest rows the store could not take, with the reason (``limit``, default 100).
 
 Time ranges come from ``_time=[a..b]`` (Zenoh's syntax) or ``from=``/``to=``; an
 absent range means everything (trajectories: the last hour).
@@ -24,6 +25,7 @@ from typing import Any
 
 import msgspec
 
+from . import quarantine
 from .backends import HistoryBackend
 from .errors import HistoryQueryError
 from .timeparse import TimeRange, parse_instant, range_from_params
@@ -80,11 +82,22 @@ class HistoryQueries:
             case ["zones", zone_id, "objects"]:
                 return self.zone_visitors(zone_id, range_from_params(params, now), now)
             case ["stats"]:
-                return _encoder.encode({**self.backend.counts(), **self._stats()})
+                return self.stats()
+            case ["quarantine"]:
+                limit = _int(params, "limit", 100, high=quarantine.KEEP)
+                return _encoder.encode(quarantine.listing(self.backend.quarantined(limit)))
         raise HistoryQueryError(
             f"unknown history key {'/'.join(path)!r} (known: objects, objects/<id>/trajectory, objects/<id>/at,"
-            " objects/<id>/events, objects/<id>/zones, zones/<zone>/objects, stats)"
+            " objects/<id>/events, objects/<id>/zones, zones/<zone>/objects, stats, quarantine)"
         )
+
+    def stats(self) -> Json:
+        """Row counts and the store's counters; counts the database cannot give now are ``null``, with why."""
+        try:
+            counts: dict[str, Any] = self.backend.counts()
+        except Exception as exc:  # a database being reopened, or gone: the counters still tell what happens
+            counts = {"poses": None, "events": None, "quarantine": None, "counts_error": str(exc)}
+        return _encoder.encode({**counts, **self._stats()})
 
     def objects(self) -> Json:
         rows = self.backend.objects()

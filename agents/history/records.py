@@ -6,11 +6,17 @@ counter per object), ``context`` (the context agent's events), ``floor``
 ``(stream, source, object, seq)``; poses on ``(object, seq)``. ``ref`` is
 what an event is about besides its object: the zone, the other object, the
 facing target, the floor tile or the reader.
+
+:func:`row_problem` says why a row cannot be stored (the same rule for every
+backend): the store sets such a row aside in its quarantine instead of letting
+it fail the batch it came in.
 """
 
 from __future__ import annotations
 
-from typing import Any, NamedTuple
+import math
+from collections.abc import Sequence
+from typing import Any, NamedTuple, cast
 
 from roomsense.protocol.messages import (
     FacingBegan,
@@ -82,3 +88,129 @@ def event_ref(event: Any) -> str | None:
 def event_row(stream: str, source: str, event: Any, payload: bytes, arrival: float) -> EventRow:
     kind = event.__struct_config__.tag
     return EventRow(stream, source, event.object, event.seq, kind, event.time, arrival, event_ref(event), payload)
+
+
+INT64_MIN = -(2**63)
+INT64_MAX = 2**63 - 1
+"""The range of a stored integer (SQLite's INTEGER, PostgreSQL's BIGINT)."""
+
+
+def screen(rows: Sequence[object]) -> tuple[list[Row], list[tuple[object, str]]]:
+    """The rows that can be stored, and ``(row, why)`` of those that cannot (:func:`row_problem`), in batch order.
+
+    A pose row of the usual kind passes a quicker test first, inline (a batch is thousands of rows); every
+    other row, and one that fails the quick test, is judged by :func:`row_problem`.
+    """
+    flagged: list[object] = []
+    batch: Sequence[Any] = rows
+    for row in batch:
+        if type(row) is PoseRow:
+            object_id, seq, t_obs, t_arr, x, y, heading, sigma_xy, estimator, payload = row
+            # Stricter than row_problem: floats only (a NaN or an infinity makes the sum's product with 0 NaN).
+            if (
+                type(seq) is int
+                and INT64_MIN <= seq <= INT64_MAX
+                and type(payload) is bytes
+                and type(object_id) is str
+                and type(estimator) is str
+                and type(t_obs) is float
+                and type(t_arr) is float
+                and type(x) is float
+                and type(y) is float
+                and type(sigma_xy) is float
+                and (t_obs + t_arr + x + y + sigma_xy) * 0.0 == 0.0
+                and (heading is None or (type(heading) is float and heading * 0.0 == 0.0))
+                and object_id
+                and object_id.isascii()
+                and estimator.isascii()
+                and "\x00" not in object_id
+                and "\x00" not in estimator
+            ):
+                continue
+        flagged.append(row)
+    if not flagged:
+        return cast(list[Row], list(rows)), []
+    suspects = {id(row) for row in flagged}
+    good: list[Row] = []
+    refused: list[tuple[object, str]] = []
+    for row in rows:
+        problem = row_problem(row) if id(row) in suspects else None
+        if problem is None:
+            good.append(cast(Row, row))
+        else:
+            refused.append((row, problem))
+    return good, refused
+
+
+def row_problem(row: object) -> str | None:
+    """Why ``row`` cannot be stored, or ``None`` when it can: the one rule for every backend."""
+    kind = type(row)
+    if kind is PoseRow:
+        return _pose_problem(cast(PoseRow, row))
+    if kind is EventRow:
+        stream, source, object_id, seq, event_kind, t_obs, t_arr, ref, payload = cast(EventRow, row)
+        problem = _int_problem("seq", seq) or _number_problem("t_obs", t_obs) or _number_problem("t_arr", t_arr)
+        for name, value in (("stream", stream), ("source", source), ("object", object_id), ("kind", event_kind)):
+            problem = problem or _text_problem(name, value, empty=False)
+        if ref is not None:
+            problem = problem or _text_problem("ref", ref)
+        return problem or _payload_problem(payload)
+    return f"not a history row: {kind.__name__}"
+
+
+def _encodes(text: str) -> bool:
+    try:
+        text.encode()
+    except UnicodeEncodeError:
+        return False
+    return True
+
+
+def _pose_problem(row: PoseRow) -> str | None:
+    """The slow path of :func:`row_problem`: which field is wrong (integers for floats and non-ASCII text pass)."""
+    object_id, seq, t_obs, t_arr, x, y, heading, sigma_xy, estimator, payload = row
+    problem = _int_problem("seq", seq) or _text_problem("object", object_id, empty=False)
+    for name, value in (("t_obs", t_obs), ("t_arr", t_arr), ("x", x), ("y", y), ("sigma_xy", sigma_xy)):
+        problem = problem or _number_problem(name, value)
+    if heading is not None:
+        problem = problem or _number_problem("heading", heading)
+    return problem or _text_problem("estimator", estimator) or _payload_problem(payload)
+
+
+def _int_problem(name: str, value: object) -> str | None:
+    if type(value) is not int:
+        return f"{name} is {_shown(value)} ({type(value).__name__}), not an integer"
+    if not INT64_MIN <= value <= INT64_MAX:
+        return f"{name} {value} is outside the 64-bit integer range a database stores"
+    return None
+
+
+def _number_problem(name: str, value: object) -> str | None:
+    if type(value) is not float and type(value) is not int:
+        return f"{name} is {_shown(value)} ({type(value).__name__}), not a number"
+    if not math.isfinite(value):
+        return f"{name} is {value}, not a finite number"
+    return None
+
+
+def _text_problem(name: str, value: object, *, empty: bool = True) -> str | None:
+    if type(value) is not str:
+        return f"{name} is {_shown(value)} ({type(value).__name__}), not a string"
+    if not empty and not value:
+        return f"{name} is empty"
+    if "\x00" in value:
+        return f"{name} holds a NUL character"
+    if not (value.isascii() or _encodes(value)):
+        return f"{name} is not valid Unicode text (a lone surrogate)"
+    return None
+
+
+def _payload_problem(payload: object) -> str | None:
+    if type(payload) is not bytes:
+        return f"payload is {type(payload).__name__}, not bytes"
+    return None
+
+
+def _shown(value: object, limit: int = 60) -> str:
+    text = repr(value)
+    return text if len(text) <= limit else text[: limit - 1] + "…"

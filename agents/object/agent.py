@@ -107,7 +107,7 @@ class ObjectAgent(Agent):
             placed_after_s=settings.placed_after_s,
             lifted_after_scans=settings.lifted_after_scans,
         )
-        self.ring = StateRing(settings.ring_size)
+        self.ring = StateRing(obj.ring_size or settings.ring_size)
         self._seq = seq_base_now() if seq_base is None else seq_base
         self._scan_seq = 0
         self._last_published: Pose | None = None
@@ -288,7 +288,12 @@ class ObjectAgent(Agent):
     # ------------------------------------------------------------ state queryable
 
     def state(self, params: dict[str, str]) -> dict[str, Any]:
-        """The state reply for the selector parameters ``since`` (a seq) and ``kind`` (events | all)."""
+        """The state reply for the selector parameters ``since`` (a seq) and ``kind`` (events | all).
+
+        Besides the ring's messages it says the ring's size, what it holds (oldest and newest seq
+        and time), its horizon at the current rate (``horizon_s``) and ``seq_base``: this run's
+        messages are numbered from ``seq_base + 1``.
+        """
         since_text = params.get("since")
         since: int | None = None
         if since_text is not None:
@@ -300,7 +305,10 @@ class ObjectAgent(Agent):
         if kind not in ("events", "all"):
             raise StateQueryRefused(f"parameter kind={kind!r} must be 'events' or 'all'")
         snapshot = self.ring.snapshot(since, events_only=kind == "events")
-        return {"object": self.object_id, **snapshot}
+        # Where this run's numbering began: a consumer tells the restart's jump from lost messages by it.
+        first = self.ring.first_seq
+        seq_base = self.last_seq if first is None else first - 1
+        return {"object": self.object_id, **snapshot, "seq_base": seq_base}
 
     def _answer_state(self, request: Request) -> None:
         # Replies name the object's own key, also to ``objects/*/state``: the asker learns whose state it is.

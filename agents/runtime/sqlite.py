@@ -1,9 +1,14 @@
-"""Reusable SQLite pieces: a tuned WAL connection and a migration runner.
+"""Reusable SQLite pieces: a tuned WAL connection, a migration runner, and what a store watches for.
 
 Every store of the project (the history store, the floor's student registry) uses them::
 
     conn = open_sqlite("var/registry.sqlite3")
     migrate(conn, ["CREATE TABLE students (tag TEXT PRIMARY KEY, name TEXT)", "ALTER TABLE …"])
+
+A store that runs for weeks also checks that its file is still the one it opened
+(:class:`FileIdentity`, :func:`file_problem`: deleted, replaced, no longer writable)
+and tells a failure of the database (full, read-only, I/O) from a row the database
+refuses (:func:`is_storage_error`), so one bad row never stops it.
 
 Durability: WAL with ``synchronous=NORMAL`` loses nothing that was committed
 when the *process* dies (``kill -9``); only an operating-system crash or power
@@ -12,9 +17,12 @@ loss can drop the last commits. Pass ``synchronous="FULL"`` to cover those too.
 
 from __future__ import annotations
 
+import os
 import sqlite3
 from collections.abc import Sequence
+from dataclasses import dataclass
 from pathlib import Path
+from typing import NamedTuple
 
 from .errors import DatabaseError
 
@@ -90,3 +98,99 @@ def _statements(script: str) -> list[str]:
     if current.strip():
         statements.append(current.strip())
     return statements
+
+
+# ---------------------------------------------------------------- what a long-running store watches
+
+
+@dataclass(frozen=True, slots=True)
+class FileIdentity:
+    """Which file a path named when a store opened it: its device and inode."""
+
+    device: int
+    inode: int
+
+    @classmethod
+    def of(cls, path: str | Path) -> FileIdentity:
+        """The identity of the file at ``path`` now (``OSError`` when there is none)."""
+        status = os.stat(path)
+        return cls(status.st_dev, status.st_ino)
+
+
+class FileProblem(NamedTuple):
+    """What is wrong with a database file: ``kind`` is ``deleted``, ``replaced`` or ``unwritable``."""
+
+    kind: str
+    text: str
+
+
+def file_problem(path: str | Path, identity: FileIdentity) -> FileProblem | None:
+    """What is wrong with the database at ``path`` that was ``identity`` when it was opened; ``None`` when nothing.
+
+    *deleted*: no file at ``path`` any more (a connection still open writes into the unlinked file,
+    which is gone when it closes); *replaced*: another file (another inode) at ``path``; *unwritable*:
+    the file or its folder no longer grants this process write access (writes through the open
+    connection may still succeed, a reopen would not).
+    """
+    try:
+        status = os.stat(path)
+    except FileNotFoundError:
+        return FileProblem("deleted", f"the database file {path} was deleted")
+    except OSError as exc:
+        return FileProblem("unwritable", f"the database file {path} cannot be examined: {exc}")
+    if (status.st_dev, status.st_ino) != (identity.device, identity.inode):
+        return FileProblem("replaced", f"the database file {path} was replaced by another file")
+    if not os.access(path, os.W_OK):
+        return FileProblem("unwritable", f"the database file {path} is not writable any more")
+    folder = Path(path).parent
+    if not os.access(folder, os.W_OK):
+        return FileProblem("unwritable", f"the database's folder {folder} is not writable any more")
+    return None
+
+
+_STORAGE_CODES = frozenset(
+    {
+        "SQLITE_ERROR",
+        "SQLITE_INTERNAL",
+        "SQLITE_PERM",
+        "SQLITE_ABORT",
+        "SQLITE_BUSY",
+        "SQLITE_LOCKED",
+        "SQLITE_NOMEM",
+        "SQLITE_READONLY",
+        "SQLITE_INTERRUPT",
+        "SQLITE_IOERR",
+        "SQLITE_CORRUPT",
+        "SQLITE_FULL",
+        "SQLITE_CANTOPEN",
+        "SQLITE_PROTOCOL",
+        "SQLITE_SCHEMA",
+        "SQLITE_NOLFS",
+        "SQLITE_AUTH",
+        "SQLITE_NOTADB",
+    }
+)
+"""Primary result codes that are the database's trouble whatever the rows (``SQLITE_TOOBIG``, constraints: a row's)."""
+
+
+def is_storage_error(exc: BaseException) -> bool:
+    """True when ``exc`` says the database cannot take writes (full, read-only, I/O, locked, gone).
+
+    False when it is one row's fault: a value SQLite cannot bind (``OverflowError`` for an integer
+    beyond 64 bits, an unsupported type, a string that is not UTF-8), a constraint, a blob too big.
+    """
+    if isinstance(exc, MemoryError | OSError):
+        return True
+    if not isinstance(exc, sqlite3.Error):
+        return False
+    name = getattr(exc, "sqlite_errorname", None) or ""
+    primary = "_".join(name.split("_")[:2])
+    if primary in _STORAGE_CODES:
+        return True
+    if primary:
+        return False
+    if isinstance(exc, sqlite3.IntegrityError | sqlite3.DataError | sqlite3.InterfaceError):
+        return False
+    if isinstance(exc, sqlite3.ProgrammingError):
+        return "closed" in str(exc)  # a closed connection; otherwise a binding the row made impossible
+    return True  # an OperationalError or DatabaseError without a code: the connection's state

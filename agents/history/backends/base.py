@@ -1,16 +1,62 @@
-"""The storage interface of the history store, and the reads its SQL backends share."""
+"""The storage interface of the history store, and what its SQL backends share: reads, and a write that cannot wedge.
+
+A write is one transaction. Rows :func:`~roomsense.agents.history.records.row_problem`
+refuses are quarantined in the same transaction; if the database itself refuses a
+row (a constraint, a value its driver cannot bind), the transaction is rolled back
+and the batch written again one row at a time, each in a savepoint, so that row
+is quarantined with the database's reason and the others commit. Only when the
+database cannot take writes at all (full, read-only, I/O, unreachable) does
+``write`` raise, a :class:`~roomsense.agents.history.errors.StorageError`, and the
+batch is the caller's to keep and try again.
+"""
 
 from __future__ import annotations
 
+import contextlib
+import logging
 import threading
+import time
 from abc import ABC, abstractmethod
-from collections.abc import Sequence
-from typing import Any
+from collections.abc import Iterator, Sequence
+from typing import Any, NamedTuple
 
-from roomsense.agents.history.records import EventRow, PoseRow, Row
+from roomsense.agents.history import quarantine
+from roomsense.agents.history.errors import StorageError
+from roomsense.agents.history.quarantine import Refused
+from roomsense.agents.history.records import EventRow, PoseRow, Row, screen
 
 INTERVAL_KINDS = ("zone-entered", "zone-left", "object-lost")
 """The context events that open and close zone intervals."""
+
+log = logging.getLogger(__name__)
+
+
+class WriteResult(NamedTuple):
+    """What one write did with its rows."""
+
+    inserted: int
+    """New rows stored."""
+    duplicates: int
+    """Rows the database already held (a replay, a backfill of what came live)."""
+    quarantined: int
+    """Rows set aside in the quarantine table, each with its reason."""
+
+
+class Problem(NamedTuple):
+    """What is wrong with a backend's database: ``kind`` (``deleted``, ``replaced``, ``unwritable``,
+    ``unopened``, ``unreachable``) and a sentence for people."""
+
+    kind: str
+    text: str
+
+
+class Reopened(NamedTuple):
+    """What :meth:`HistoryBackend.reopen` did."""
+
+    fresh: bool
+    """The database now open is not the one written before (deleted and recreated, or replaced)."""
+    left_behind: dict[str, int]
+    """Row counts of the database no longer used (empty when they could not be read, or nothing was left)."""
 
 
 class HistoryBackend(ABC):
@@ -29,8 +75,23 @@ class HistoryBackend(ABC):
         return self.url
 
     @abstractmethod
-    def write(self, rows: Sequence[Row]) -> int:
-        """Store the rows in one transaction; rows already stored are skipped. Returns how many were new."""
+    def write(self, rows: Sequence[object]) -> WriteResult:
+        """Store the rows in one transaction; rows already stored are skipped, rows that cannot be stored are
+        quarantined. Raises :class:`~roomsense.agents.history.errors.StorageError` when the database cannot take
+        writes (nothing of the batch is then stored)."""
+
+    def problem(self) -> Problem | None:
+        """What is wrong with the database right now (checked every ``[history] health_check_s``); None: nothing."""
+        return None
+
+    def reopen(self) -> Reopened:
+        """Open the database again (recreating a deleted one, with its migrations)."""
+        return Reopened(fresh=False, left_behind={})
+
+    @abstractmethod
+    def quarantined(self, limit: int) -> list[tuple[Any, ...]]:
+        """The latest quarantined rows, newest first: ``(id, at, stream, source, object, seq, arrival, size,
+        payload, reason)``."""
 
     @abstractmethod
     def last_seqs(self) -> dict[str, int]:
@@ -79,19 +140,57 @@ class HistoryBackend(ABC):
 
     @abstractmethod
     def counts(self) -> dict[str, int]:
-        """Row counts per table."""
+        """Row counts per table: ``poses``, ``events``, ``quarantine``."""
 
     @abstractmethod
     def close(self) -> None: ...
 
 
+class ReadGate:
+    """Lets reads run side by side and a reopen run alone: it waits for the reads in flight, new ones wait for it."""
+
+    def __init__(self) -> None:
+        self._cond = threading.Condition()
+        self._reading = 0
+        self._shut = False
+
+    @contextlib.contextmanager
+    def reading(self) -> Iterator[None]:
+        with self._cond:
+            while self._shut:
+                self._cond.wait()
+            self._reading += 1
+        try:
+            yield
+        finally:
+            with self._cond:
+                self._reading -= 1
+                self._cond.notify_all()
+
+    @contextlib.contextmanager
+    def alone(self, timeout: float = 10.0) -> Iterator[None]:
+        with self._cond:
+            self._shut = True
+            if not self._cond.wait_for(lambda: self._reading == 0, timeout):
+                log.warning(
+                    "%d reads still run after %.0f s; the database is reopened under them", self._reading, timeout
+                )
+        try:
+            yield
+        finally:
+            with self._cond:
+                self._shut = False
+                self._cond.notify_all()
+
+
 class SqlHistoryBackend(HistoryBackend):
-    """The reads of the SQL backends, written once over the same two tables.
+    """The reads and the write of the SQL backends, written once over the same tables.
 
     Queries are written with ``?`` parameter markers; a backend whose driver wants
-    another style translates them in :meth:`_rows`. Readers get one connection
-    per thread, made by :meth:`_connect_reader`; ``_writer`` is the one writer
-    connection.
+    another style translates them in :meth:`_fetch`. Readers get one connection
+    per thread, made by :meth:`_connect_reader` (and made again after a reopen);
+    ``_writer`` is the one writer connection. A backend supplies the driver's
+    transaction and insert statements; :meth:`write` is the same for all.
     """
 
     trajectory_source = "poses"
@@ -102,27 +201,178 @@ class SqlHistoryBackend(HistoryBackend):
         self._local = threading.local()
         self._readers: list[Any] = []
         self._lock = threading.Lock()
+        self._generation = 0
+        self._gate = ReadGate()
+        self._write_lock = threading.RLock()
+
+    # ---------------------------------------------------------------- what a backend supplies
 
     @abstractmethod
     def _connect_reader(self) -> Any:
         """A new read connection, for the calling thread only."""
 
     @abstractmethod
-    def _rows(self, sql: str, params: Sequence[Any] = ()) -> list[tuple[Any, ...]]:
-        """All rows of ``sql`` run on the calling thread's reader."""
+    def _fetch(self, conn: Any, sql: str, params: Sequence[Any]) -> list[tuple[Any, ...]]:
+        """All rows of ``sql`` (``?`` markers) run on ``conn``."""
+
+    @abstractmethod
+    def _begin(self) -> None: ...
+
+    @abstractmethod
+    def _commit(self) -> None: ...
+
+    @abstractmethod
+    def _rollback(self) -> None:
+        """Roll back the writer's transaction, if one is open."""
+
+    @abstractmethod
+    def _savepoint(self, command: str) -> None:
+        """``SAVEPOINT row``, ``RELEASE row`` or ``ROLLBACK TO row`` on the writer."""
+
+    @abstractmethod
+    def _insert(self, poses: Sequence[PoseRow], events: Sequence[EventRow]) -> int:
+        """Insert the rows on the writer (inside its transaction), skipping stored ones; how many were new."""
+
+    @abstractmethod
+    def _insert_quarantine(self, records: Sequence[quarantine.QuarantineRecord]) -> None:
+        """Insert the records into the quarantine table and delete the oldest beyond :data:`quarantine.KEEP`."""
+
+    @abstractmethod
+    def _is_storage_error(self, exc: BaseException) -> bool:
+        """True when ``exc`` is the database's failure (full, read-only, gone), not one row's fault."""
+
+    @abstractmethod
+    def _where(self) -> str:
+        """The database as error messages name it (a path, a redacted URL)."""
+
+    # ---------------------------------------------------------------- writing
+
+    def write(self, rows: Sequence[object]) -> WriteResult:
+        good, problems = screen(rows)
+        refused = [Refused(row, why) for row, why in problems]
+        checked = len(refused)
+        with self._write_lock:
+            try:
+                new = self._transaction(good, refused)
+            except Exception as exc:
+                if self._is_storage_error(exc):
+                    raise StorageError(f"{self._where()}: writing {len(rows)} rows failed: {exc}") from exc
+                # The database refused a row the check let through: find it, one row at a time.
+                new = self._row_by_row(good, refused, exc)
+        return WriteResult(new, len(good) - (len(refused) - checked) - new, len(refused))
+
+    def _transaction(self, good: list[Row], refused: list[Refused]) -> int:
+        """Insert and quarantine in one transaction; any exception rolls it back before it is raised again."""
+        poses, events = split_rows(good)
+        try:
+            self._begin()
+            new = self._insert(poses, events)
+            if refused:
+                self._quarantine(refused)
+            self._commit()
+        except BaseException:
+            self._rollback_quietly()
+            raise
+        return new
+
+    def _row_by_row(self, good: list[Row], refused: list[Refused], first: BaseException) -> int:
+        log.warning(
+            "%s: the database refused a row of a batch (%s); the batch is written one row at a time",
+            self._where(),
+            first,
+        )
+        new = 0
+        try:
+            self._begin()
+            for row in good:
+                self._savepoint("SAVEPOINT row")
+                try:
+                    if type(row) is PoseRow:
+                        new += self._insert([row], [])
+                    else:
+                        new += self._insert([], [row])  # type: ignore[list-item]
+                except Exception as exc:
+                    if self._is_storage_error(exc):
+                        raise
+                    self._savepoint("ROLLBACK TO row")
+                    refused.append(Refused(row, f"the database refused it: {type(exc).__name__}: {exc}"))
+                self._savepoint("RELEASE row")
+            self._quarantine(refused)
+            self._commit()
+        except Exception as exc:
+            self._rollback_quietly()
+            # Past one row's insert nothing is a row's fault: the batch is kept and tried again.
+            raise StorageError(f"{self._where()}: writing {len(good)} rows failed: {exc}") from exc
+        except BaseException:
+            self._rollback_quietly()
+            raise
+        return new
+
+    def _quarantine(self, refused: list[Refused]) -> None:
+        if not refused:
+            return
+        at = time.time()
+        records = [quarantine.record(item, at) for item in refused]
+        self._savepoint("SAVEPOINT quarantine")
+        try:
+            self._insert_quarantine(records)
+        except Exception as exc:
+            if self._is_storage_error(exc):
+                raise
+            # The payloads themselves may be what the database refuses (a length limit): keep the rest.
+            self._savepoint("ROLLBACK TO quarantine")
+            note = f" (its payload is not kept: {exc})"
+            self._insert_quarantine([r._replace(payload=b"", reason=r.reason + note) for r in records])
+        self._savepoint("RELEASE quarantine")
+        for record in records[:5]:
+            log.warning("%s: quarantined a row of %s: %s", self._where(), record.object, record.reason)
+        if len(refused) > 5:
+            log.warning("%s: quarantined %d more rows of the same batch", self._where(), len(refused) - 5)
+
+    def _rollback_quietly(self) -> None:
+        try:
+            self._rollback()
+        except Exception as exc:  # the connection may be gone with the failure itself
+            log.debug("%s: rollback failed: %s", self._where(), exc)
+
+    # ---------------------------------------------------------------- reading
 
     def _bound(self, t: float) -> float:
         """A time bound as the database compares it."""
         return t
 
+    def _rows(self, sql: str, params: Sequence[Any] = ()) -> list[tuple[Any, ...]]:
+        """All rows of ``sql`` run on the calling thread's reader (never while the database is reopened)."""
+        with self._gate.reading():
+            return self._fetch(self._reader(), sql, params)
+
     def _reader(self) -> Any:
         conn = getattr(self._local, "conn", None)
-        if conn is None:
+        if conn is None or getattr(self._local, "generation", -1) != self._generation:
             conn = self._connect_reader()
             self._local.conn = conn
+            self._local.generation = self._generation
             with self._lock:
                 self._readers.append(conn)
         return conn
+
+    def _close_readers(self) -> None:
+        """Close every thread's reader; each thread opens a new one on its next read (call inside the gate)."""
+        with self._lock:
+            readers, self._readers = self._readers, []
+            self._generation += 1
+        for conn in readers:
+            try:
+                conn.close()
+            except Exception as exc:
+                log.debug("%s: closing a reader failed: %s", self._where(), exc)
+
+    def quarantined(self, limit: int) -> list[tuple[Any, ...]]:
+        return self._rows(
+            "SELECT id, at, stream, source, object, seq, arrival, size, payload, reason FROM quarantine"
+            " ORDER BY id DESC LIMIT ?",
+            (limit,),
+        )
 
     def last_seqs(self) -> dict[str, int]:
         rows = self._rows(
@@ -210,14 +460,14 @@ class SqlHistoryBackend(HistoryBackend):
         return {
             "poses": self._rows("SELECT COUNT(*) FROM poses")[0][0],
             "events": self._rows("SELECT COUNT(*) FROM events")[0][0],
+            "quarantine": self._rows("SELECT COUNT(*) FROM quarantine")[0][0],
         }
 
     def close(self) -> None:
-        with self._lock:
-            readers, self._readers = self._readers, []
-        for conn in readers:
-            conn.close()
-        self._writer.close()
+        with self._write_lock, self._gate.alone():
+            self._close_readers()
+            if self._writer is not None:
+                self._writer.close()
 
 
 def split_rows(rows: Sequence[Row]) -> tuple[list[PoseRow], list[EventRow]]:

@@ -2,13 +2,17 @@
 
 from __future__ import annotations
 
+import logging
 from collections.abc import Sequence
 from typing import Any
 
-from roomsense.agents.history.errors import BackendError, BackendUnavailable
-from roomsense.agents.history.records import Row
+from roomsense.agents.history import quarantine
+from roomsense.agents.history.errors import BackendUnavailable, StorageError
+from roomsense.agents.history.records import EventRow, PoseRow
 
-from .base import SqlHistoryBackend, split_rows
+from .base import Problem, Reopened, SqlHistoryBackend
+
+log = logging.getLogger(__name__)
 
 SCHEMA = [
     """
@@ -29,6 +33,13 @@ SCHEMA = [
     """,
     "CREATE INDEX IF NOT EXISTS events_object_time ON events (object, t_obs)",
     "CREATE INDEX IF NOT EXISTS events_kind_time ON events (kind, t_obs)",
+    """
+    CREATE TABLE IF NOT EXISTS quarantine (
+        id BIGSERIAL PRIMARY KEY, at DOUBLE PRECISION NOT NULL, stream TEXT NOT NULL, source TEXT NOT NULL,
+        object TEXT NOT NULL, seq TEXT NOT NULL, arrival DOUBLE PRECISION, size INTEGER NOT NULL,
+        payload BYTEA NOT NULL, reason TEXT NOT NULL
+    )
+    """,
 ]
 
 
@@ -45,15 +56,19 @@ class PostgresBackend(SqlHistoryBackend):
         psycopg = _psycopg()
         self.url = url
         self._psycopg = psycopg
+        super().__init__()
+        self._writer = self._connect_writer()
+
+    def _connect_writer(self) -> Any:
         try:
-            self._writer = psycopg.connect(url, autocommit=False, connect_timeout=5)
-            with self._writer.cursor() as cur:
+            writer = self._psycopg.connect(self.url, autocommit=False, connect_timeout=5)
+            with writer.cursor() as cur:
                 for statement in SCHEMA:
                     cur.execute(statement)
-            self._writer.commit()
-        except psycopg.OperationalError as exc:
+            writer.commit()
+        except self._psycopg.OperationalError as exc:
             raise BackendUnavailable(f"cannot reach PostgreSQL at {self.redacted_url}: {exc}") from exc
-        super().__init__()
+        return writer
 
     @property
     def redacted_url(self) -> str:
@@ -64,12 +79,45 @@ class PostgresBackend(SqlHistoryBackend):
         scheme, _, _ = head.partition("://")
         return f"{scheme}://…@{tail}"
 
+    # ---------------------------------------------------------------- health
+
+    def problem(self) -> Problem | None:
+        """A writer connection the server closed or broke (a restart, a network cut) is a problem; a ping tells."""
+        with self._write_lock:
+            writer = self._writer
+            if writer is None or writer.closed or writer.broken:
+                return Problem("unreachable", f"the connection to {self.redacted_url} is lost")
+            try:
+                writer.execute("SELECT 1")
+                writer.rollback()
+            except self._psycopg.Error as exc:
+                return Problem("unreachable", f"{self.redacted_url} does not answer: {exc}")
+        return None
+
+    def reopen(self) -> Reopened:
+        """Connect again (the server's data is the same: nothing is fresh, nothing left behind)."""
+        with self._write_lock, self._gate.alone():
+            self._close_readers()
+            if self._writer is not None:
+                try:
+                    self._writer.close()
+                except self._psycopg.Error as exc:
+                    log.debug("%s: closing the lost connection: %s", self.redacted_url, exc)
+            self._writer = None
+            self._writer = self._connect_writer()
+        return Reopened(fresh=False, left_behind={})
+
+    # ---------------------------------------------------------------- the driver's part
+
+    def _where(self) -> str:
+        return self.redacted_url
+
     def _connect_reader(self) -> Any:
         return self._psycopg.connect(self.url, autocommit=True, connect_timeout=5)
 
-    def _rows(self, sql: str, params: Sequence[Any] = ()) -> list[tuple[Any, ...]]:
+    def _fetch(self, conn: Any, sql: str, params: Sequence[Any]) -> list[tuple[Any, ...]]:
         """psycopg takes ``%s`` parameter markers; the shared queries hold no other ``?`` or ``%``."""
-        with self._reader().cursor() as cur:
+        with conn.cursor() as cur:
             cur.execute(sql.replace("?", "%s"), params)
             return cur.fetchall()
 
@@ -77,25 +125,55 @@ class PostgresBackend(SqlHistoryBackend):
         """PostgreSQL takes 'Infinity' too, but a bounded number keeps the index range plain."""
         return max(-1e300, min(1e300, t))
 
-    def write(self, rows: Sequence[Row]) -> int:
-        poses, events = split_rows(rows)
-        new = 0
-        try:
-            with self._writer.cursor() as cur:
-                if poses:
-                    cur.executemany(
-                        "INSERT INTO poses VALUES (%s, %s, %s, %s, %s, %s, %s, %s, %s, %s) ON CONFLICT DO NOTHING",
-                        poses,
-                    )
-                    new += max(cur.rowcount, 0)
-                if events:
-                    cur.executemany(
-                        "INSERT INTO events VALUES (%s, %s, %s, %s, %s, %s, %s, %s, %s) ON CONFLICT DO NOTHING",
-                        events,
-                    )
-                    new += max(cur.rowcount, 0)
-            self._writer.commit()
-        except self._psycopg.Error as exc:
+    def _conn(self) -> Any:
+        if self._writer is None:
+            raise StorageError(f"{self.redacted_url}: not connected")
+        return self._writer
+
+    def _begin(self) -> None:
+        self._conn()  # psycopg opens the transaction with the first statement
+
+    def _commit(self) -> None:
+        self._conn().commit()
+
+    def _rollback(self) -> None:
+        if self._writer is not None and not self._writer.closed:
             self._writer.rollback()
-            raise BackendError(f"{self.redacted_url}: writing {len(rows)} rows failed: {exc}") from exc
+
+    def _savepoint(self, command: str) -> None:
+        self._conn().execute(command)
+
+    def _insert(self, poses: Sequence[PoseRow], events: Sequence[EventRow]) -> int:
+        new = 0
+        with self._conn().cursor() as cur:
+            if poses:
+                cur.executemany(
+                    "INSERT INTO poses VALUES (%s, %s, %s, %s, %s, %s, %s, %s, %s, %s) ON CONFLICT DO NOTHING", poses
+                )
+                new += max(cur.rowcount, 0)
+            if events:
+                cur.executemany(
+                    "INSERT INTO events VALUES (%s, %s, %s, %s, %s, %s, %s, %s, %s) ON CONFLICT DO NOTHING", events
+                )
+                new += max(cur.rowcount, 0)
         return new
+
+    def _insert_quarantine(self, records: Sequence[quarantine.QuarantineRecord]) -> None:
+        with self._conn().cursor() as cur:
+            cur.executemany(
+                "INSERT INTO quarantine (at, stream, source, object, seq, arrival, size, payload, reason)"
+                " VALUES (%s, %s, %s, %s, %s, %s, %s, %s, %s)",
+                records,
+            )
+            cur.execute("DELETE FROM quarantine WHERE id <= (SELECT MAX(id) FROM quarantine) - %s", (quarantine.KEEP,))
+
+    def _is_storage_error(self, exc: BaseException) -> bool:
+        """Lost connections, a full disk, server trouble are the database's; data and constraint errors a row's."""
+        if isinstance(exc, StorageError | OSError | MemoryError):
+            return True
+        errors = self._psycopg
+        if isinstance(exc, errors.DataError | errors.IntegrityError):
+            return False
+        if isinstance(exc, errors.ProgrammingError):
+            return exc.sqlstate is not None  # a value psycopg cannot adapt has none; a missing table has one
+        return isinstance(exc, errors.Error)

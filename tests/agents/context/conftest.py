@@ -11,7 +11,17 @@ from ...support.scripted import deployment, scripted, sessions, wait
 
 __all__ = ["deployment", "deployment_dir", "scripted", "sessions", "wait"]
 
-DEPLOYMENT = zoned_room("ctx")
+EASEL = """
+[[objects]]
+id = "easel"
+a = 40.0
+b = 40.0
+readers = [{{ id = "R1", offset = [0.0, 0.0] }}]
+kqml_reporter = "tester"
+"""
+"""An object without an agent of its own: the KQML agent registered as ``tester`` tells its poses."""
+
+DEPLOYMENT = zoned_room("ctx", EASEL)
 
 
 @pytest.fixture

@@ -9,7 +9,7 @@ from typing import Any
 import zenoh
 
 from roomsense.agents.context.agent import ContextAgent
-from roomsense.agents.runtime import put_message, reply_json
+from roomsense.agents.runtime import put_message, reply_json, stamp
 from roomsense.protocol import codec
 from roomsense.protocol.deployment import Deployment
 from roomsense.protocol.messages import ContextEvent, Occupancy, PlayerEntered, TileOccupancy
@@ -123,8 +123,9 @@ def test_garbage_is_counted_and_the_agent_goes_on(
 def test_floor_events_fill_tiles(deployment: Deployment, sessions: Callable[[], zenoh.Session], wait: Any) -> None:
     floor = sessions()
     with ContextAgent(deployment).start(sessions()) as agent:
-        entered = PlayerEntered(object="ada", seq=1, time=1.0, floor="f1", tile=7, tag="04AB")
-        put_message(floor, deployment.keys.floor_events("f1"), entered)
+        now, hlc, timestamp = stamp(floor)
+        entered = PlayerEntered(object="ada", seq=1, time=now, floor="f1", tile=7, tag="04AB", hlc=hlc)
+        put_message(floor, deployment.keys.floor_events("f1"), entered, timestamp=timestamp)
         wait(lambda: agent.query(["tiles"], {}), what="a tile")
         assert agent.query(["tiles"], {}) == [{"floor": "f1", "tile": 7, "player": "ada", "tag": "04AB"}]
 

@@ -69,15 +69,15 @@ def test_asks_tells_history_and_subscriptions(
                 with pytest.raises(RemoteError, match="derived from poses"):
                     await kqml.tell("(in-zone a audience)")
 
-                updates = await kqml.subscribe("(in-zone c ?zone)")
-                assert await updates.next(timeout=10.0) is None  # c is nowhere yet
-                await kqml.tell("(pose c 500 100 45 3)")  # a KQML-speaking object tells its pose
-                assert await updates.next(timeout=10.0) == ("in-zone", "c", "audience")
+                updates = await kqml.subscribe("(in-zone easel ?zone)")
+                assert await updates.next(timeout=10.0) is None  # the easel is nowhere yet
+                await kqml.tell("(pose easel 500 100 45 3)")  # its reporter (registered as tester) tells its pose
+                assert await updates.next(timeout=10.0) == ("in-zone", "easel", "audience")
                 await updates.cancel()
 
         run(session())
-        wait(lambda: backend.seqs("c"), what="the told pose stored by the history store")
-        told = agent.state.view("c")["pose"]
+        wait(lambda: backend.seqs("easel"), what="the told pose stored by the history store")
+        told = agent.state.view("easel")["pose"]
         assert (told.x, told.y, told.heading, told.sigma_xy, told.estimator) == (500.0, 100.0, 45.0, 3.0, "kqml")
         assert store.garbage.total == 0 and agent.garbage.total == 0
     assert agent.kqml_server is None and agent.provider is None  # stopped with the agent

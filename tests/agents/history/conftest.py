@@ -14,7 +14,9 @@ from ...support.scripted import deployment, scripted, sessions, wait
 
 __all__ = ["deployment", "deployment_dir", "scripted", "sessions", "sqlite_backend", "wait"]
 
-DEPLOYMENT = zoned_room("hist", "\n[history]\nbatch_rows = 500\nbatch_ms = 20.0\n")
+DEPLOYMENT = zoned_room(
+    "hist", "\n[history]\nbatch_rows = 500\nbatch_ms = 20.0\nspool_rows = 100\nhealth_check_s = 0.5\n"
+)
 
 
 @pytest.fixture

@@ -36,7 +36,7 @@ def test_every_stream_is_stored_and_queryable(
         now, hlc, _ = stamp(client)
         put_message(client, keys.context_events(), ZoneEntered(object="a", seq=1, time=now, zone="stage", hlc=hlc))
         put_message(
-            client, keys.floor_events("f1"), PlayerEntered(object="ada", seq=1, time=1.0, floor="f1", tile=3, tag="T")
+            client, keys.floor_events("f1"), PlayerEntered(object="ada", seq=1, time=now, floor="f1", tile=3, tag="T")
         )
         wait(lambda: backend.counts()["events"] >= 3, what="events stored")
         wait(lambda: get_json(client, f"{keys.prefix}/history/objects/a/events?type=zone-entered"), what="zone event")
@@ -72,6 +72,7 @@ def test_duplicates_and_garbage_are_counted(
     keys = deployment.keys
     publisher = sessions()
     backend = sqlite_backend
+    token = publisher.liveliness().declare_token(keys.agent("object", "p"))  # the publisher speaks for p
     with HistoryAgent(deployment, backend, backfill=False).start(sessions()) as store:
         now, hlc, _ = stamp(publisher)
         pose = Pose(
@@ -106,6 +107,7 @@ def test_duplicates_and_garbage_are_counted(
         assert (f"{keys.prefix}/objects/p/other", "unexpected key") in store.garbage.recent
         stats = store.stats()
         assert stats["received"] == 9 and stats["dropped"] == 0 and stats["backfill_requests"] == 0
+    token.undeclare()
 
 
 def test_backfill_on_start_and_after_a_gap(

@@ -15,7 +15,7 @@ import pytest
 
 from roomsense.agents.history.agent import HistoryAgent
 from roomsense.agents.history.backends.postgres import PostgresBackend
-from roomsense.agents.history.errors import BackendUnavailable
+from roomsense.agents.history.errors import BackendUnavailable, StorageError
 from roomsense.agents.history.queries import HistoryQueries
 from roomsense.agents.history.records import event_row, pose_row
 from roomsense.protocol import codec
@@ -69,8 +69,8 @@ def test_idempotent_writes_and_queries(backend: Any) -> None:
         ZoneLeft(object="a", seq=2, time=130.0, zone="stage"),
     ]
     rows += [event_row("context", "context", e, codec.encode(e), e.time) for e in zone_events]
-    assert backend.write(rows) == 52
-    assert backend.write(rows[:10]) == 0
+    assert backend.write(rows) == (52, 0, 0)
+    assert backend.write(rows[:10]) == (0, 10, 0)
     assert backend.seqs("a") == list(range(50))
     assert backend.last_seqs() == {"a": 49}
     queries = HistoryQueries(backend)
@@ -96,3 +96,32 @@ def test_history_agent_on_postgres(backend: Any, deployment: Any, sessions: Any,
         assert store.garbage.total == 0
         assert store.describe().endswith(f"storing into {backend.redacted_url}") and "@" in backend.url
         assert backend.redacted_url.startswith("postgresql://…@") and "postgres@" not in backend.redacted_url
+
+
+def test_a_row_postgresql_refuses_is_quarantined_and_the_batch_commits(backend: Any) -> None:
+    rows = [pose_row(p, codec.encode(p), p.time) for p in (pose(1, 101.0), pose(2, 102.0), pose(3, 103.0))]
+    poisoned = [rows[0], rows[1]._replace(seq=2**63), rows[1]._replace(x=5e6), rows[2]]  # ours, and the server's
+    with backend._writer.cursor() as cur:  # the server itself refuses x beyond 1e6 from now on
+        cur.execute("ALTER TABLE poses ADD CONSTRAINT x_in_the_room CHECK (x < 1e6)")
+    backend._writer.commit()
+    assert backend.write(poisoned) == (2, 0, 2)
+    assert backend.seqs("a") == [1, 3]
+    servers, ours = [row[9] for row in backend.quarantined(10)]  # newest first: the server refused it later
+    assert ours == f"seq {2**63} is outside the 64-bit integer range a database stores"
+    assert servers.startswith('the database refused it: CheckViolation: new row for relation "poses" violates')
+    assert backend.write([rows[1]]) == (1, 0, 0)  # no transaction was left aborted
+    assert backend.counts() == {"poses": 3, "events": 0, "quarantine": 2}
+
+
+def test_a_lost_connection_is_a_storage_error_and_a_reopen_connects_again(backend: Any) -> None:
+    rows = [pose_row(p, codec.encode(p), p.time) for p in (pose(1, 101.0), pose(2, 102.0))]
+    assert backend.write(rows[:1]) == (1, 0, 0) and backend.problem() is None
+    with psycopg.connect(URL, autocommit=True) as admin:
+        admin.execute("SELECT pg_terminate_backend(%s)", (backend._writer.info.backend_pid,))
+    with pytest.raises(StorageError, match="writing 1 rows failed"):
+        backend.write(rows[1:])
+    problem = backend.problem()
+    assert problem is not None and problem.kind == "unreachable"
+    assert backend.reopen() == (False, {})
+    assert backend.problem() is None
+    assert backend.write(rows[1:]) == (1, 0, 0) and backend.seqs("a") == [1, 2]

@@ -89,12 +89,12 @@ def test_postgres_backend_reports_what_is_missing() -> None:
 def test_inserts_are_idempotent_per_object_and_seq(sqlite_backend: SqliteBackend) -> None:
     poses = [make_pose("a", seq, 100.0 + seq) for seq in range(1, 11)]
     placed = ObjectPlaced(object="a", seq=11, time=111.0, pose=poses[-1])
-    assert sqlite_backend.write(rows_of(*poses, placed)) == 11
-    assert sqlite_backend.write(rows_of(*poses[3:], placed)) == 0
-    assert sqlite_backend.write(rows_of(make_pose("b", 5, 100.0), *poses[:2])) == 1
+    assert sqlite_backend.write(rows_of(*poses, placed)) == (11, 0, 0)
+    assert sqlite_backend.write(rows_of(*poses[3:], placed)) == (0, 8, 0)
+    assert sqlite_backend.write(rows_of(make_pose("b", 5, 100.0), *poses[:2])) == (1, 2, 0)
     assert sqlite_backend.seqs("a") == list(range(1, 12))
     assert sqlite_backend.last_seqs() == {"a": 11, "b": 5}
-    assert sqlite_backend.counts() == {"poses": 11, "events": 1}
+    assert sqlite_backend.counts() == {"poses": 11, "events": 1, "quarantine": 0}
 
 
 def test_gaps_open_and_close() -> None:
@@ -186,4 +186,9 @@ def test_objects_and_stats(sqlite_backend: SqliteBackend) -> None:
         {"object": "a", "poses": 2, "first": 10.0, "last": 20.0, "last_seq": 2},
         {"object": "b", "poses": 1, "first": 15.0, "last": 15.0, "last_seq": 7},
     ]
-    assert msgspec.json.decode(queries.answer(["stats"], {})) == {"poses": 3, "events": 0, "garbage": {}}
+    assert msgspec.json.decode(queries.answer(["stats"], {})) == {
+        "poses": 3,
+        "events": 0,
+        "quarantine": 0,
+        "garbage": {},
+    }
