@@ -7,9 +7,10 @@ Zenoh only (the facilitator has no predicate for them). Telling never blocks
 the scan loop: :class:`~roomsense.agents.runtime.kqml.KqmlTeller` queues and
 sends from its own thread, dropping (and counting) the oldest when the peer is gone.
 
-The room's own context agent re-publishes every told pose on Zenoh (estimator
-``kqml``), so aimed at it the object would appear twice; the option is meant
-for KQML peers outside the Zenoh room, as in the paper's deployment.
+The option is meant for KQML peers outside the Zenoh room, as in the paper's
+deployment: the room's own facilitator refuses tells of poses for an object that
+has an agent of its own (only a KQML agent the deployment names as an object's
+``kqml_reporter`` tells its poses, for an object without an agent).
 """
 
 from __future__ import annotations
