@@ -109,9 +109,12 @@ class Bus:
         worker.pull(subscriber)
         return subscriber
 
-    def watch_tokens(self, key: str, callback: Callable[[zenoh.Sample], None]) -> Any:
-        """A liveliness subscriber: ``callback`` gets a PUT when a token appears and a DELETE when it goes."""
-        subscriber = self.session.liveliness().declare_subscriber(key, callback)
+    def watch_tokens(self, key: str, callback: Callable[[zenoh.Sample], None], *, history: bool = False) -> Any:
+        """A liveliness subscriber: ``callback`` gets a PUT when a token appears and a DELETE when it goes.
+
+        With ``history`` the tokens already there are reported as PUTs at once, too.
+        """
+        subscriber = self.session.liveliness().declare_subscriber(key, callback, history=history)
         self._inputs.append(subscriber)
         return subscriber
 
