@@ -177,6 +177,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--host", default="127.0.0.1")
     parser.add_argument("--port", type=int, default=8765, help="HTTP port (0: any free one)")
     parser.add_argument("--terminal", action="store_true", help="draw the board in the terminal instead")
+    parser.add_argument("--wait", type=float, default=60.0, help="wait up to S seconds for a router (default 60)")
     args = parser.parse_args(argv)
 
     deployment = load_deployment(args.deployment)
@@ -184,7 +185,9 @@ def main(argv: list[str] | None = None) -> int:
     board = Board(floor, player_names(deployment, floor, args.students_db))
     stop = threading.Event()
     overrides = {"connect": args.connect} if args.connect else {}
-    with open_session(deployment, **overrides) as session:
+    with open_session(
+        deployment, wait_s=args.wait, announce=lambda text: print(text, flush=True), **overrides
+    ) as session:
         occupancy = session.declare_subscriber(deployment.keys.floor_occupancy(floor.id), board.on_occupancy)
         events = session.declare_subscriber(deployment.keys.floor_events(floor.id), board.on_event)
         try:
@@ -205,6 +208,10 @@ def main(argv: list[str] | None = None) -> int:
             occupancy.undeclare()
             events.undeclare()
     return 0
+
+
+def _say(text: str) -> None:
+    print(text, flush=True)
 
 
 def _draw(board: Board, stop: threading.Event) -> None:

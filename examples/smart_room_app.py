@@ -72,16 +72,17 @@ class Room:
         return good[0] if good else None
 
 
-def room_from_deployment(path: Path) -> tuple[str, Room]:
-    """The key prefix, the displays (objects of kind ``display``) and the zones by role, from the deployment."""
+def room_from_deployment(path: Path) -> tuple[str, Room, list[str]]:
+    """The key prefix, the displays (objects of kind ``display``), the zones by role and the router's endpoints."""
     file = path / "deployment.toml" if path.is_dir() else path
     config = tomllib.loads(file.read_text())
     prefix = f"{config['site']}/{config['room']}"
+    connect = list(config.get("zenoh", {}).get("connect", ["tcp/127.0.0.1:7447"]))
     displays = {o["id"] for o in config.get("objects", []) if o.get("kind") == "display"}
     zones = config.get("zones", [])
     audience = {z["id"] for z in zones if z.get("kind", z["id"]) == "audience"}
     sunlit = {z["id"] for z in zones if z.get("kind", z["id"]) == "sunlit"}
-    return prefix, Room(displays, audience, sunlit)
+    return prefix, Room(displays, audience, sunlit), connect
 
 
 def session_config(connect: list[str]) -> zenoh.Config:
@@ -93,13 +94,34 @@ def session_config(connect: list[str]) -> zenoh.Config:
     return conf
 
 
+def open_waiting(conf: zenoh.Config, endpoints: list[str], wait_s: float) -> zenoh.Session:
+    """Open the session; while no router answers, say so once and try again for up to ``wait_s`` seconds."""
+    deadline = time.monotonic() + wait_s
+    said = False
+    while True:
+        try:
+            return zenoh.open(conf)
+        except zenoh.ZError:
+            if time.monotonic() >= deadline:
+                raise SystemExit(
+                    f"smart_room_app: no zenoh router answers on {', '.join(endpoints)} (waited {wait_s:g} s); "
+                    "start the room (`roomsense up`) or give --connect ENDPOINT"
+                ) from None
+            if not said:
+                print(f"waiting for a zenoh router on {', '.join(endpoints)} (Ctrl-C stops)", flush=True)
+                said = True
+            time.sleep(0.5)
+
+
 def main() -> int:
     parser = argparse.ArgumentParser(description="pick the presentation display of the smart room")
     parser.add_argument("--connect", "-e", action="append", default=None, help="router endpoint")
     parser.add_argument("--deployment", default="deployments/smart-room", help="deployment folder or file")
     parser.add_argument("--duration", type=float, help="stop after S seconds")
+    parser.add_argument("--wait", type=float, default=60.0, help="wait up to S seconds for a router (default 60)")
     args = parser.parse_args()
-    prefix, room = room_from_deployment(Path(args.deployment))
+    prefix, room, connect = room_from_deployment(Path(args.deployment))
+    endpoints = args.connect or connect
     stop = threading.Event()
     changed = threading.Event()
     events: list[dict] = []
@@ -115,7 +137,7 @@ def main() -> int:
             events.append(event)
         changed.set()
 
-    with zenoh.open(session_config(args.connect or ["tcp/127.0.0.1:7447"])) as session:
+    with open_waiting(session_config(endpoints), endpoints, args.wait) as session:
         subscriber = session.declare_subscriber(f"{prefix}/context/events", on_event)
         for reply in session.get(f"{prefix}/context/objects", timeout=5):
             if reply.ok is not None:
