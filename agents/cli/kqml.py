@@ -6,7 +6,8 @@ roomsense kqml --serve --fact '(pose stand 42.75 35.6 90.0)'  a facilitator answ
 
 A lost connection is opened again (``--reconnect`` seconds at most, said on stderr) and every
 subscription sent again, so a ``subscribe`` prints on across a restart of the context agent. It
-exits 1 when the facilitator is not back in time, 130 on Ctrl-C.
+exits 1 when an answer is ``error`` or ``sorry``, when a question gets no answer in time, or when
+the facilitator is not back in time; 130 on Ctrl-C.
 """
 
 from __future__ import annotations
@@ -27,6 +28,10 @@ from roomsense.kqml.syntax import Parser, loads
 from .command import Command
 
 _ENDS = {"stream-all": "eos"}
+_REFUSALS = ("error", "sorry")
+"""Answers that refuse: the command exits 1 after it printed them."""
+_UNANSWERED = ("tell", "untell", "insert", "uninsert", "register", "unregister")
+"""Performatives a facilitator may accept without an answer: silence is not a failure for them."""
 
 
 def configure(parser: argparse.ArgumentParser) -> None:
@@ -72,6 +77,7 @@ async def _one(client: KqmlClient, text: str, timeout: float) -> int:
     reply_with = str(message.get("reply-with"))
     queue = client.expect(reply_with)
     end = _ENDS.get(message.name, "")
+    answered = False
     try:
         await client.send(message)
         while True:
@@ -79,11 +85,17 @@ async def _one(client: KqmlClient, text: str, timeout: float) -> int:
                 async with asyncio.timeout(timeout):
                     reply = await queue.get()
             except TimeoutError:
-                return 0
+                if answered or message.name in _UNANSWERED:
+                    return 0
+                print(f"roomsense kqml: no answer within {timeout:g} s", file=sys.stderr, flush=True)
+                return 1
             if not isinstance(reply, Performative):
                 return _lost(client)
+            answered = True
             print(reply.to_string(), flush=True)
-            if end == "" or reply.name in (end, "error", "sorry"):
+            if reply.name in _REFUSALS:
+                return 1
+            if end == "" or reply.name == end:
                 return 0
     finally:
         client.forget(reply_with)
@@ -94,8 +106,8 @@ async def _follow(subscription: Subscription) -> int:
     try:
         while (reply := await subscription.message()) is not None:
             print(reply.to_string(), flush=True)
-            if reply.name == "error":
-                return 0
+            if reply.name == "error":  # a subscription's "sorry" is its answer now: it goes on
+                return 1
     except TransportError as exc:
         print(f"roomsense kqml: {exc}", file=sys.stderr, flush=True)
         return 1
@@ -131,6 +143,8 @@ async def _interactive(client: KqmlClient, timeout: float) -> int:
                 while loop.time() - max(last_output, ended) < min(0.5, timeout) and loop.time() - ended < timeout:
                     await asyncio.sleep(0.05)
                 return 0
+            if not parser.pending:
+                parser = Parser()  # a message's byte positions count from its own first byte
             for item in parser.feed(line.encode()):
                 if isinstance(item, KqmlSyntaxError):
                     print(f"syntax error: {item}", file=sys.stderr)

@@ -31,9 +31,19 @@ def test_one_message_prints_its_replies(facilitator, capsys) -> None:
     assert cli("--port", port, "(stream-all :content (pose ?o ?x ?y ?h))") == 0
     lines = capsys.readouterr().out.splitlines()
     assert [line.split()[0] for line in lines] == ["(tell", "(tell", "(eos"]
-    assert cli("--port", port, "--name", "me", "(ask-one :content (ghost ?x))") == 0
+    assert cli("--port", port, "--name", "me", "(ask-one :content (ghost ?x))") == 1  # an error answer: exit 1
     out = capsys.readouterr().out
     assert out.startswith("(error") and ":receiver me" in out
+    assert cli("--port", port, "(ask-if :content (pose nobody ?x ?y ?h))") == 1  # sorry: exit 1 too
+    assert capsys.readouterr().out.startswith("(sorry")
+
+
+def test_an_interactive_syntax_error_counts_bytes_from_its_own_message(facilitator, capsys, monkeypatch) -> None:
+    session = "(ask-one :content (pose stand ?x ?y ?h))\n(tell :content ))\n"
+    monkeypatch.setattr("sys.stdin", io.StringIO(session))
+    assert cli("--port", str(facilitator.port), "--timeout", "1") == 0
+    err = capsys.readouterr().err
+    assert "syntax error: unbalanced ')' at byte 16 near" in err, err  # counted in its own message
 
 
 def test_piped_session_and_bad_input(facilitator, capsys, monkeypatch) -> None:
