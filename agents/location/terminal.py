@@ -42,6 +42,7 @@ class TerminalAgent(Agent):
     """
 
     kind = "terminal"
+    exclusive = True  # a terminal id is live once
 
     def __init__(
         self,

@@ -66,6 +66,7 @@ class ObjectAgent(Agent):
     """
 
     kind: ClassVar[str] = "object"
+    exclusive: ClassVar[bool] = True  # an object id is live once
 
     def __init__(
         self,

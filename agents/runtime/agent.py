@@ -216,6 +216,10 @@ class Agent(ABC):
 
     kind: ClassVar[str]
     """The agent's kind: its liveliness token is ``<prefix>/agents/<kind>/<id>``."""
+    exclusive: ClassVar[bool] = False
+    """Only one agent of this kind and id may be live: a second one waits for the first one's token to go (a
+    killed agent's token outlives it by Zenoh's lease, 10 s), and is refused if it stays."""
+    exclusive_wait_s: ClassVar[float] = 12.0
 
     def __init__(self, deployment: Deployment, agent_id: str = "main") -> None:
         self.deployment = deployment
@@ -267,6 +271,8 @@ class Agent(ABC):
         """Declare on ``session``, then the liveliness token (unless ``token`` is False)."""
         if self._bus is not None:
             raise AgentError(f"{self.kind} agent {self.agent_id} is already started")
+        if token and self.exclusive:
+            self._wait_for_the_token(session)
         self._bus = Bus(session, self.keys, f"{self.kind}/{self.agent_id}")
         try:
             self.declare(self._bus)
@@ -276,6 +282,29 @@ class Agent(ABC):
             self.close()
             raise
         return self
+
+    def _wait_for_the_token(self, session: zenoh.Session) -> None:
+        """Return once no other agent holds this agent's token; raise if one still does after the wait."""
+        deadline = time.monotonic() + self.exclusive_wait_s
+        said = False
+        while True:
+            holders = [reply for reply in session.liveliness().get(self.token_key, timeout=1.0) if reply.ok]
+            if not holders:
+                return
+            if time.monotonic() >= deadline:
+                raise AgentError(
+                    f"{self.kind} {self.agent_id} is live already: {self.token_key} is held by another agent "
+                    f"(still after {self.exclusive_wait_s:g} s); stop that one first, or give this one another id"
+                )
+            if not said:
+                log.warning(
+                    "%s: another agent holds %s; waiting up to %g s for it to go (a killed agent's token outlives it)",
+                    self.kind,
+                    self.token_key,
+                    self.exclusive_wait_s,
+                )
+                said = True
+            time.sleep(0.5)
 
     def close(self) -> None:
         """Token, :meth:`quiesce`, inputs, workers, :meth:`stop`, outputs; safe to call twice."""

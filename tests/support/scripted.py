@@ -43,7 +43,16 @@ def sessions(deployment: Deployment) -> Iterator[Callable[[], zenoh.Session]]:
 class ScriptedObject:
     """A real object agent whose estimator returns the pose the test sets (no readers, no motion model)."""
 
-    def __init__(self, session: zenoh.Session, deployment: Deployment, object_id: str, **options: object) -> None:
+    def __init__(
+        self,
+        session: zenoh.Session,
+        deployment: Deployment,
+        object_id: str,
+        *,
+        exclusive: bool = True,
+        **options: object,
+    ) -> None:
+        """``exclusive=False`` makes a second agent for a live id (as a program that does not check would be)."""
         self.session = session
         self.object_id = object_id
         self._next: Pose | None = None
@@ -52,7 +61,9 @@ class ScriptedObject:
         settings = deployment.agent
         if "ring_size" in options:
             settings = msgspec.structs.replace(settings, ring_size=int(options.pop("ring_size")))  # type: ignore[call-overload]
-        self.agent = ObjectAgent(deployment, obj, self._estimate, settings=settings, **options).start(session)  # type: ignore[arg-type]
+        agent = ObjectAgent(deployment, obj, self._estimate, settings=settings, **options)  # type: ignore[arg-type]
+        agent.exclusive = exclusive  # type: ignore[misc]
+        self.agent = agent.start(session)
 
     def _estimate(self, _scan: Scan) -> Pose | None:
         return self._next

@@ -192,7 +192,7 @@ def test_a_second_agent_with_a_live_id_is_refused_and_flagged(
     first.place(100.0, 100.0)
     wait(lambda: where(agent, "obj-03") == (100.0, 100.0), what="the first agent's pose")
     second_session = sessions()
-    second = ScriptedObject(second_session, deployment, "obj-03")
+    second = ScriptedObject(second_session, deployment, "obj-03", exclusive=False)  # one that does not check
     try:
         with caplog.at_level(logging.ERROR, logger="roomsense.agents.context"):
             second.place(300.0, 150.0)

@@ -160,7 +160,7 @@ def test_ghosts_spoofed_poses_and_a_second_agent_are_refused(
     put_message(spoofer, keys.object_pose("obj-03"), forged(spoofer, "obj-03", x=50.0, y=50.0))
     put_message(spoofer, keys.object_pose("tv"), forged(spoofer, "tv"))  # listed, nobody speaks for it
     second_session = sessions()
-    second = ScriptedObject(second_session, deployment, "obj-03")
+    second = ScriptedObject(second_session, deployment, "obj-03", exclusive=False)  # one that does not check
     try:
         second.place(300.0, 150.0)
         obj.place(120.0, 100.0)

@@ -164,3 +164,26 @@ def test_run_agents_overrides_reach_the_session() -> None:
     deployment = room("tcp/127.0.0.1:1")  # nobody listens there
     with pytest.raises(Exception, match="zenoh"):
         run_agents(Recorder(deployment), overrides={"connect": ["tcp/127.0.0.1:1"], "mode": "client"})
+
+
+class Exclusive(Recorder):
+    exclusive = True
+    exclusive_wait_s = 1.5
+
+
+def test_an_exclusive_agent_is_live_once(zenoh_endpoint: str) -> None:
+    """A second agent with a live one's kind and id waits for the first one's token, and is refused if it stays."""
+    deployment = room(zenoh_endpoint)
+    with open_session(deployment) as first_session, open_session(deployment) as second_session:
+        first = Exclusive(deployment, "stand").start(first_session)
+        assert eventually(lambda: _tokens(second_session) == ["lab/r/agents/recorder/stand"], timeout=5)
+        started = time.monotonic()
+        with pytest.raises(AgentError, match=r"recorder stand is live already: lab/r/agents/recorder/stand is held"):
+            Exclusive(deployment, "stand").start(second_session)
+        assert time.monotonic() - started >= 1.5
+        closer = threading.Timer(0.5, first.close)
+        closer.start()
+        second = Exclusive(deployment, "stand").start(second_session)  # the first goes while the second waits
+        closer.join()
+        assert second.started
+        second.close()
