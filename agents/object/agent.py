@@ -126,9 +126,11 @@ class ObjectAgent(Agent):
 
     # ------------------------------------------------------------ the agent's hooks
 
-    def start(self, session: zenoh.Session, *, token: bool | None = None) -> Self:
+    def start(
+        self, session: zenoh.Session, *, token: bool | None = None, stop: threading.Event | None = None
+    ) -> Self:
         """Declare on ``session``; the liveliness token unless the agent was made with ``liveliness=False``."""
-        return super().start(session, token=self.liveliness if token is None else token)
+        return super().start(session, token=self.liveliness if token is None else token, stop=stop)
 
     def declare(self, bus: Bus) -> None:
         block = zenoh.CongestionControl.BLOCK

@@ -42,7 +42,7 @@ from roomsense.protocol.deployment import Deployment
 from roomsense.protocol.errors import ProtocolError
 from roomsense.protocol.keys import Keys
 
-from .errors import AgentError, QueryRefused
+from .errors import AgentError, QueryRefused, StoppedWaiting
 from .lifetime import stop_on_signals
 from .session import open_session, put_message, query_params, reply_error, reply_json, stamp
 from .worker import SampleWorker
@@ -267,12 +267,15 @@ class Agent(ABC):
     def token_key(self) -> str:
         return self.keys.agent(self.kind, self.agent_id)
 
-    def start(self, session: zenoh.Session, *, token: bool = True) -> Self:
-        """Declare on ``session``, then the liveliness token (unless ``token`` is False)."""
+    def start(self, session: zenoh.Session, *, token: bool = True, stop: threading.Event | None = None) -> Self:
+        """Declare on ``session``, then the liveliness token (unless ``token`` is False).
+
+        An exclusive agent first waits for another holder of its token to go; a set ``stop`` ends that wait.
+        """
         if self._bus is not None:
             raise AgentError(f"{self.kind} agent {self.agent_id} is already started")
         if token and self.exclusive:
-            self._wait_for_the_token(session)
+            self._wait_for_the_token(session, stop or threading.Event())
         self._bus = Bus(session, self.keys, f"{self.kind}/{self.agent_id}")
         try:
             self.declare(self._bus)
@@ -283,7 +286,7 @@ class Agent(ABC):
             raise
         return self
 
-    def _wait_for_the_token(self, session: zenoh.Session) -> None:
+    def _wait_for_the_token(self, session: zenoh.Session, stop: threading.Event) -> None:
         """Return once no other agent holds this agent's token; raise if one still does after the wait."""
         deadline = time.monotonic() + self.exclusive_wait_s
         said = False
@@ -304,7 +307,8 @@ class Agent(ABC):
                     self.exclusive_wait_s,
                 )
                 said = True
-            time.sleep(0.5)
+            if stop.wait(0.5):
+                raise StoppedWaiting(f"stopped while waiting for another agent's {self.token_key} to go")
 
     def close(self) -> None:
         """Token, :meth:`quiesce`, inputs, workers, :meth:`stop`, outputs; safe to call twice."""
@@ -325,6 +329,14 @@ class Agent(ABC):
 
     def __exit__(self, *_exc: object) -> None:
         self.close()
+
+
+def where(deployment: Deployment, session: zenoh.Session, connect: Iterable[str]) -> str:
+    """One line for an agent process's start: its deployment, and the session it opened (its id, its router)."""
+    folder = deployment.root or "(given in code)"
+    routers = ", ".join(str(zid) for zid in session.info.routers_zid()) or "none yet"
+    endpoints = ", ".join(connect) or "none"
+    return f"deployment {folder} ({deployment.keys.prefix}); zenoh {session.zid()} via {endpoints} to router {routers}"
 
 
 def say(text: str) -> None:
@@ -365,37 +377,53 @@ def run_agents(
             stop.set()
 
     deployment = agents[0].deployment
-    with stop_on_signals(stop), open_session(deployment, announce=announce, **dict(overrides or {})) as session:
-        started: list[Agent] = []
-        threads: list[threading.Thread] = []
-        try:
-            for agent in agents:
-                agent.start(session)
-                started.append(agent)
-                announce(agent.describe())
-            for agent in started:
-                thread = threading.Thread(
-                    target=loop, args=(agent,), name=f"{agent.kind}-{agent.agent_id}", daemon=True
-                )
-                thread.start()
-                threads.append(thread)
-            deadline = None if duration_s is None else time.monotonic() + duration_s
-            while not stop.wait(0.1):
-                if deadline is not None and time.monotonic() >= deadline:
-                    break
-                if not any(thread.is_alive() for thread in threads):
-                    break
-        finally:
-            stop.set()
-            for thread in threads:
-                thread.join(10.0)
-            for agent in reversed(started):
-                try:
-                    agent.close()
-                except Exception:
-                    log.exception("closing %s agent %s failed", agent.kind, agent.agent_id)
+    overrides = dict(overrides or {})
+    try:
+        with stop_on_signals(stop), open_session(deployment, announce=announce, stop=stop, **overrides) as session:
+            announce(where(deployment, session, overrides.get("connect") or deployment.zenoh.connect))
+            _run_on(session, agents, stop, loop, duration_s, announce)
+    except StoppedWaiting as exc:  # a signal during a wait for the router or for a token: a wish, not a failure
+        announce(str(exc))
+        return
     if failures:
         raise failures[0]
+
+
+def _run_on(
+    session: zenoh.Session,
+    agents: list[Agent],
+    stop: threading.Event,
+    loop: Callable[[Agent], None],
+    duration_s: float | None,
+    announce: Callable[[str], None],
+) -> None:
+    """Start the agents on ``session``, run each loop in a thread until ``stop``, then close them in reverse."""
+    started: list[Agent] = []
+    threads: list[threading.Thread] = []
+    try:
+        for agent in agents:
+            agent.start(session, stop=stop)
+            started.append(agent)
+            announce(agent.describe())
+        for agent in started:
+            thread = threading.Thread(target=loop, args=(agent,), name=f"{agent.kind}-{agent.agent_id}", daemon=True)
+            thread.start()
+            threads.append(thread)
+        deadline = None if duration_s is None else time.monotonic() + duration_s
+        while not stop.wait(0.1):
+            if deadline is not None and time.monotonic() >= deadline:
+                break
+            if not any(thread.is_alive() for thread in threads):
+                break
+    finally:
+        stop.set()
+        for thread in threads:
+            thread.join(10.0)
+        for agent in reversed(started):
+            try:
+                agent.close()
+            except Exception:
+                log.exception("closing %s agent %s failed", agent.kind, agent.agent_id)
 
 
 __all__ = ["Agent", "Answer", "Bus", "Request", "run_agents", "say"]

@@ -17,6 +17,10 @@ class SessionError(AgentError):
     """A Zenoh session or router could not be configured or opened."""
 
 
+class StoppedWaiting(SessionError):
+    """A stop (SIGINT, SIGTERM) came while a session waited for its router: not a failure, the wish to stop."""
+
+
 class QueryRefused(AgentError):
     """A query an agent will not answer (unknown key, bad parameter); the error reply carries this message.
 

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import json
 import re
+import threading
 import time
 from collections.abc import Callable, Iterable
 from pathlib import Path
@@ -21,7 +22,7 @@ from roomsense.protocol import codec
 from roomsense.protocol.deployment import Deployment
 from roomsense.protocol.errors import DecodeError
 
-from .errors import SessionError
+from .errors import SessionError, StoppedWaiting
 from .zenoh_config import zenoh_config
 
 JSON_ENCODING = "application/json"
@@ -32,6 +33,7 @@ def open_session(
     *,
     wait_s: float | None = 0.0,
     announce: Callable[[str], None] | None = None,
+    stop: threading.Event | None = None,
     **overrides: Any,
 ) -> zenoh.Session:
     """Open a session for the deployment; the caller closes it (``with open_session(d) as session:``).
@@ -39,6 +41,7 @@ def open_session(
     ``overrides``: :func:`~.zenoh_config.zenoh_config`'s keywords (``mode``, ``connect``, ``listen``, ``config_file``).
     When no router answers, it tries again for ``wait_s`` seconds (``None``: until one does), saying once
     through ``announce`` what it waits for; then the :class:`SessionError` names the endpoints and the remedy.
+    A set ``stop`` (a signal's, see :func:`~.lifetime.stop_on_signals`) ends the wait with :class:`StoppedWaiting`.
     """
     conf = zenoh_config(deployment, **overrides)
     deadline = None if wait_s is None else time.monotonic() + wait_s
@@ -62,7 +65,10 @@ def open_session(
                 bound = "" if deadline is None else f" for up to {wait_s:g} s"
                 announce(f"waiting for a zenoh router on {endpoints}{bound} (Ctrl-C stops)")
                 said = True
-            time.sleep(0.5)
+            if stop is None:
+                time.sleep(0.5)
+            elif stop.wait(0.5):
+                raise StoppedWaiting(f"stopped while waiting for a zenoh router on {endpoints}") from None
 
 
 _RUST_PLACE = re.compile(r"\s*\]?\s*at /\S+?\.rs:\d+\.?")

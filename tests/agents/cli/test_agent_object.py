@@ -26,7 +26,9 @@ def test_runs_for_its_duration_and_says_which_readers_it_reads(
     out = capsys.readouterr().out
     assert status == 0
     readers = ", ".join(f"R{i} (sim://)" for i in range(1, 5))
-    assert out.splitlines() == [f"roomsense object agent cart on lab/test, readers {readers}"]
+    where, said = out.splitlines()
+    assert where.startswith(f"roomsense deployment {folder} (lab/test); zenoh ") and f"via {zenoh_endpoint}" in where
+    assert said == f"roomsense object agent cart on lab/test, readers {readers}"
     assert poses, "the agent published its pose while it ran"
 
 

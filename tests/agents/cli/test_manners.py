@@ -3,11 +3,13 @@
 from __future__ import annotations
 
 import os
+import signal
 import subprocess
 import threading
 import time
 from pathlib import Path
 
+import pytest
 import zenoh
 
 from roomsense.agents.runtime import open_router, open_session
@@ -16,6 +18,7 @@ from roomsense.protocol.deployment import parse_deployment
 from ...support.network import free_port
 from ...support.processes import roomsense_command
 from ...support.rooms import write_deployment
+from ...support.waiting import eventually
 
 ROOT = Path(__file__).resolve().parents[3]
 
@@ -83,6 +86,32 @@ def test_without_a_router_a_command_waits_says_so_and_then_names_the_remedy(tmp_
     assert f"waiting for a zenoh router on {endpoint} for up to 1.5 s" in done.stderr
     assert "`roomsense up`, `roomsense router`" in done.stderr and "Traceback" not in done.stderr
     assert ".rs:" not in done.stderr  # no Rust source places
+
+
+@pytest.mark.parametrize("signum", [signal.SIGTERM, signal.SIGINT], ids=["sigterm", "sigint"])
+def test_an_agent_waiting_for_its_router_stops_on_a_signal(tmp_path: Path, signum: int) -> None:
+    # `roomsense up` killed: its router goes, and every child still waiting for it gets SIGTERM; none may linger.
+    endpoint = f"tcp/127.0.0.1:{free_port()}"
+    folder = write_deployment(tmp_path / "room", room(endpoint) + "[kqml]\nenabled = false\n")
+    agent = subprocess.Popen(
+        roomsense_command("agent", "context", "-d", str(folder)),
+        cwd=tmp_path,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
+    assert eventually(lambda: agent.poll() is None and _is_waiting(agent.pid), timeout=30.0)
+    agent.send_signal(signum)
+    out, err = agent.communicate(timeout=10)  # the wait is 60 s: ending within 10 s is the signal's doing
+    assert agent.returncode == 0, err
+    assert f"stopped while waiting for a zenoh router on {endpoint}" in out
+
+
+def _is_waiting(pid: int) -> bool:
+    """Whether the process has its signal handlers in place (SIGTERM caught, not the default)."""
+    status = Path(f"/proc/{pid}/status").read_text()
+    caught = int(next(line for line in status.splitlines() if line.startswith("SigCgt:")).split()[1], 16)
+    return bool(caught & (1 << (signal.SIGTERM - 1)))
 
 
 def test_an_agent_started_before_its_router_waits_for_it(tmp_path: Path) -> None:

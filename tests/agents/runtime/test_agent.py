@@ -146,7 +146,8 @@ def test_run_agents_runs_several_agents_for_a_duration_and_says_who_they_are(zen
     started = time.monotonic()
     run_agents(agents, duration_s=0.5, announce=said.append)
     assert 0.5 <= time.monotonic() - started < 5.0
-    assert said == ["recorder one on lab/r", "recorder two on lab/r"]
+    assert said[0].startswith("deployment (given in code) (lab/r); zenoh ") and f"via {zenoh_endpoint}" in said[0]
+    assert said[1:] == ["recorder one on lab/r", "recorder two on lab/r"]
     assert [a.events[:2] for a in agents] == [["declare", "run"], ["declare", "run"]]
     assert all(a.events[-1].startswith("stop after") and not a.started for a in agents)
 
