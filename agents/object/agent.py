@@ -126,9 +126,7 @@ class ObjectAgent(Agent):
 
     # ------------------------------------------------------------ the agent's hooks
 
-    def start(
-        self, session: zenoh.Session, *, token: bool | None = None, stop: threading.Event | None = None
-    ) -> Self:
+    def start(self, session: zenoh.Session, *, token: bool | None = None, stop: threading.Event | None = None) -> Self:
         """Declare on ``session``; the liveliness token unless the agent was made with ``liveliness=False``."""
         return super().start(session, token=self.liveliness if token is None else token, stop=stop)
 
