@@ -63,7 +63,10 @@ def bench_objects(deployment, worker: int, count: int):  # type: ignore[no-untyp
     return objects
 
 
-def publisher(worker: int, count: int, hz: float, seconds: float, endpoint: str, start, ready, results) -> None:  # type: ignore[no-untyped-def]
+def publisher(  # type: ignore[no-untyped-def]
+    worker: int, count: int, hz: float, seconds: float, endpoint: str, start, ready, results, room: str = ""
+) -> None:
+    """``count`` object agents on one session, scanning at ``hz`` (``room``: the smart room under another room id)."""
     from roomsense.agents.object.agent import ObjectAgent
     from roomsense.agents.object.estimation import make_estimator
     from roomsense.agents.runtime import load_deployment, open_session, stamp
@@ -72,7 +75,7 @@ def publisher(worker: int, count: int, hz: float, seconds: float, endpoint: str,
 
     deployment = load_deployment(DEPLOYMENT)
     objects = bench_objects(deployment, worker, count)
-    deployment = msgspec.structs.replace(deployment, objects=tuple(objects))
+    deployment = msgspec.structs.replace(deployment, objects=tuple(objects), room=room or deployment.room)
     with open_session(deployment, connect=[endpoint]) as session:
         agents = []
         for obj in objects:
@@ -106,7 +109,7 @@ def publisher(worker: int, count: int, hz: float, seconds: float, endpoint: str,
         cpu = time.process_time() - cpu0
         for agent, _simulated in agents:
             agent.close()
-    results.put(("publisher", worker, scans, cpu))
+    results.put(("publisher", (room, worker), scans, cpu))
 
 
 def subscriber(groups: list[str], endpoint: str, prefix: str, warmup_s: float, stop, ready, results) -> None:  # type: ignore[no-untyped-def]

@@ -17,7 +17,9 @@ import asyncio
 import os
 import sys
 
+from roomsense.agents.runtime.deployment import DeploymentNotFound
 from roomsense.agents.runtime.errors import UsageError
+from roomsense.agents.runtime.kqml import kqml_secret
 from roomsense.kqml.client import KqmlClient, Subscription
 from roomsense.kqml.errors import KqmlError, KqmlSyntaxError, TransportError
 from roomsense.kqml.memory import MemoryProvider
@@ -25,7 +27,10 @@ from roomsense.kqml.message import Performative
 from roomsense.kqml.server import KqmlServer
 from roomsense.kqml.syntax import Parser, loads
 
-from .command import Command
+from .command import Command, add_deployment_flag, deployment_of
+
+DEFAULT_ADDRESS = ("127.0.0.1", 6200)
+"""Where a facilitator is looked for when no deployment is found and neither --host nor --port is given."""
 
 _ENDS = {"stream-all": "eos"}
 _REFUSALS = ("error", "sorry")
@@ -36,8 +41,9 @@ _UNANSWERED = ("tell", "untell", "insert", "uninsert", "register", "unregister")
 
 def configure(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("message", nargs="?", help="one KQML message to send (none: interactive prompt)")
-    parser.add_argument("--host", default="127.0.0.1", help="facilitator host (default 127.0.0.1)")
-    parser.add_argument("--port", "-p", type=int, default=6200, help="facilitator port (default 6200)")
+    parser.add_argument("--host", default=None, help="facilitator host (default: the deployment's [kqml] host)")
+    parser.add_argument("--port", "-p", type=int, default=None, help="facilitator port (default: the deployment's)")
+    add_deployment_flag(parser)
     parser.add_argument("--name", "-n", default=None, help="register under this agent name")
     parser.add_argument("--timeout", "-t", type=float, default=5.0, help="seconds to wait for replies")
     parser.add_argument(
@@ -53,7 +59,28 @@ def configure(parser: argparse.ArgumentParser) -> None:
 
 
 def _secret(args: argparse.Namespace) -> str | None:
-    return os.environ.get(args.secret_env) or None
+    return os.environ.get(args.secret_env) or getattr(args, "deployment_secret", None) or None
+
+
+def _find_the_facilitator(args: argparse.Namespace) -> None:
+    """Fill ``--host``/``--port`` (and the shared secret) from the deployment's ``[kqml]``, wherever it is found.
+
+    Without ``-d`` and with no deployment to be found, it is 127.0.0.1:6200, the smart room's.
+    """
+    explicit = args.deployment is not None or args.room is not None
+    try:
+        deployment = deployment_of(args)
+    except DeploymentNotFound:
+        if explicit:
+            raise
+        deployment = None
+    if deployment is None:
+        host, port = DEFAULT_ADDRESS
+    else:
+        host, port = deployment.kqml.host, deployment.kqml.port
+        args.deployment_secret = kqml_secret(deployment)
+    args.host = host if args.host is None else args.host
+    args.port = port if args.port is None else args.port
 
 
 async def _serve(args: argparse.Namespace) -> int:
@@ -187,6 +214,8 @@ async def _client(args: argparse.Namespace) -> int:
 
 
 def run(args: argparse.Namespace) -> int:
+    if args.host is None or args.port is None:
+        _find_the_facilitator(args)
     try:
         return asyncio.run(_serve(args) if args.serve else _client(args))
     except KqmlSyntaxError as exc:

@@ -189,3 +189,27 @@ def test_watch_says_when_nothing_comes(tmp_path: Path, zenoh_endpoint: str) -> N
     done = run("watch", "-d", str(folder), "--duration", "6.5", cwd=tmp_path)
     assert done.returncode == 0
     assert "nothing on lab/manners/** for 5 s: is the room running (`roomsense up`)?" in done.stderr
+
+
+def test_kqml_talks_to_the_facilitator_of_the_deployment_it_finds(tmp_path: Path) -> None:
+    # From a room's folder, `roomsense kqml` asks that room's facilitator, not the smart room's port 6200.
+    port = free_port()
+    folder = write_deployment(tmp_path / "room", room("tcp/127.0.0.1:1") + f"[kqml]\nport = {port}\n")
+    facilitator = subprocess.Popen(
+        roomsense_command("kqml", "--serve", "-d", str(folder), "--fact", "(pose stand 42.75 35.6 90.0)"),
+        cwd=tmp_path,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
+    try:
+        assert facilitator.stdout is not None
+        assert facilitator.stdout.readline().strip() == f"KQML facilitator on 127.0.0.1:{port}"
+        done = run("kqml", "(ask-one :content (pose stand ?x ?y ?h))", cwd=folder)
+        assert done.returncode == 0, done.stderr
+        assert "(pose stand 42.75 35.6 90.0)" in done.stdout
+        elsewhere = run("kqml", "-d", str(folder / "nope"), "(ask-one :content (pose stand ?x ?y ?h))", cwd=tmp_path)
+        assert elsewhere.returncode == 2 and "no deployment.toml there" in elsewhere.stderr
+    finally:
+        facilitator.terminate()
+        facilitator.wait(10)

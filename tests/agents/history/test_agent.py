@@ -176,7 +176,8 @@ def test_run_backfills_the_live_objects_and_says_where_it_stores(
     agent = HistoryAgent(deployment, sqlite_backend, backfill_delay_s=0.05)
     said: list[str] = []
     run_agents(agent, duration_s=1.5, announce=said.append)
-    assert said == [f"history agent main on lab/hist, storing into {sqlite_backend.url}"]
+    assert said[0].startswith(f"deployment {deployment.root} (lab/hist); zenoh ")
+    assert said[1:] == [f"history agent main on lab/hist, storing into {sqlite_backend.url}"]
     assert not agent.started
     assert sqlite_backend.seqs("a") == expected
     assert agent.backfill_requests == 1 and agent.backfilled == len(expected)

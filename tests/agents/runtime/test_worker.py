@@ -55,7 +55,8 @@ def test_full_queue_drops_and_counts_instead_of_blocking_the_caller() -> None:
     for item in range(10):
         worker.push(item)
     assert time.monotonic() - started < 1.0
-    assert worker.dropped >= 7
+    # At most one batch (up to max_pending items) is with the blocked handler and max_pending wait in the queue.
+    assert worker.dropped >= 10 - 2 * 2
     gate.set()
     assert worker.drain()
     worker.close()
