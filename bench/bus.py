@@ -10,11 +10,13 @@ One publisher process and one subscriber process on loopback per run, 100 object
   ``apt-get install mosquitto`` otherwise, and the row is skipped) with paho-mqtt clients, QoS 0;
 * ``zenoh``: a Zenoh router in this process, a declared publisher per key putting the pose's JSON, a
   callback subscriber: the raw path under roomsense;
-* ``roomsense``: real object agents (bench/pipeline.py's: a SimulatedObject's scan, the estimator, the
+* ``roomsense``: real object agents (bench/pipeline.py's: the estimator, the event detector, the
   ObjectAgent publishing the pose with its HLC stamp) to a subscriber on the same router.
 
-Every sample carries its send time (the pose's ``time``: for the roomsense path the scan's stamp, before
-the readers are read); latency is its arrival minus that. A rate is paced on a monotonic clock with the
+Every sample carries its send time; latency is its arrival minus that. For the roomsense path it is the
+pose's ``time``, the scan's stamp taken once the simulated readers have been read (bench/pipeline.py
+stamps before, to include the reading): so the row is what roomsense adds to the bus, estimation, events
+and encoding included. A rate is paced on a monotonic clock with the
 100 objects' sends spread over each period; "max" sends as fast as the publisher can. The first
 ``--warmup`` seconds are discarded. Loss is 1 - received / sent. The machine is shared: read the ratios
 of one run, and repeat.
@@ -183,8 +185,9 @@ def roomsense_publisher(endpoint: str, rate: float, seconds: float, start, ready
 
         def send(i: int) -> None:
             agent, simulated = agents[i % OBJECTS]
+            reads = tuple(simulated.scan())  # the simulator's reading stands for the readers': not timed
             unix, _hlc, timestamp = stamp(session)
-            agent.process(Scan(object=agent.object_id, seq=i, time=unix, reads=tuple(simulated.scan())), timestamp)
+            agent.process(Scan(object=agent.object_id, seq=i, time=unix, reads=reads), timestamp)
 
         sent = paced(rate, seconds, send)
         for agent, _simulated in agents:
