@@ -1,7 +1,9 @@
-"""History store throughput and query latency (SQLite).
+"""History store throughput and query latency (SQLite or PostgreSQL), for one room and for a building.
 
-Run by hand: ``.venv/bin/python bench/history.py [--rows 200000] [--runs 5]``; ``--quick`` runs the same
-paths at tiny sizes in a few seconds (a test runs it so the benchmark cannot silently break).
+Run by hand: ``.venv/bin/python bench/history.py [--rows 200000] [--runs 5] [--rooms 3] [--db postgresql://…]``;
+``--quick`` runs the same paths at tiny sizes in a few seconds (a test runs it so the benchmark cannot
+silently break). ``--db`` takes the database of the write and end-to-end figures (default: SQLite files in
+a temporary folder; a PostgreSQL URL gets a fresh schema per run, dropped after it).
 
 * ``backend write``: pre-built pose rows written with the store's batch size
   (``[history] batch_rows``, 2000) in one transaction per batch, WAL, synchronous=NORMAL.
@@ -11,6 +13,12 @@ paths at tiny sizes in a few seconds (a test runs it so the benchmark cannot sil
   decodes, batches and commits them; rows per second from first sample to last
   commit, with validation and without it (the ingest's admission switched
   off), in alternating runs.
+* ``building``: the same rows over ``--rooms`` rooms: a building router and one
+  router per room linked to it, the publisher process with one session per
+  room's router (the objects shared out over the rooms), and the building's one
+  store (``--room building``: one site-wide subscription) on the building
+  router, two router hops from the publisher; beside it, in alternating runs,
+  the one room of ``end to end`` (one hop).
 * ``validation``: what the admission costs per pose on its own, decoded as the
   store decodes (``bench/validation.py``).
 * ``trajectory``: one object's hour at 10 Hz (36,000 poses) among 360,000
@@ -25,28 +33,35 @@ from __future__ import annotations
 
 import argparse
 import multiprocessing as mp
+import os
 import statistics
 import sys
 import tempfile
 import time
+from contextlib import ExitStack
 from pathlib import Path
 
 import zenoh
 
 from roomsense.agents.history.agent import HistoryAgent
+from roomsense.agents.history.backends import HistoryBackend, open_backend
 from roomsense.agents.history.backends.sqlite import SqliteBackend
 from roomsense.agents.history.ingest import LivePose
 from roomsense.agents.history.queries import HistoryQueries
 from roomsense.agents.history.records import pose_row
-from roomsense.agents.runtime import open_session
+from roomsense.agents.history.scope import HistoryScope
+from roomsense.agents.runtime import open_router, open_session
 from roomsense.protocol import codec
-from roomsense.protocol.deployment import parse_deployment
+from roomsense.protocol.building import parse_building
+from roomsense.protocol.deployment import Deployment, parse_deployment
 from roomsense.protocol.messages import Pose
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from validation import Sample, cost_per_sample, hlc_at  # bench/validation.py, beside this file
 
 OBJECTS = 20
+QUIET_S = 3.0
+"""An end-to-end run ends when every sample is stored, or when nothing more was stored for this long."""
 
 
 def deployment_text(endpoint: str) -> str:
@@ -54,6 +69,54 @@ def deployment_text(endpoint: str) -> str:
         f'site = "bench"\nroom = "hist"\n[zenoh]\nconnect = ["{endpoint}"]\n[kqml]\nenabled = false\n'
         "[validation]\nad_hoc_objects = true\n"
     )
+
+
+def building_text(building_endpoint: str, room_endpoints: list[str]) -> str:
+    """Site ``bench``: rooms ``r0`` … with their routers, linked to the building router."""
+    rooms = "".join(
+        f'\n[[rooms]]\nid = "r{i}"\nrouter_listen = ["{endpoint}"]\nkqml = {{ enabled = false }}\n'
+        for i, endpoint in enumerate(room_endpoints)
+    )
+    return (
+        f'site = "bench"\n[zenoh]\nrouter_listen = ["{building_endpoint}"]\nconnect = ["{building_endpoint}"]\n'
+        f"[kqml]\nenabled = false\n[validation]\nad_hoc_objects = true\n{rooms}"
+    )
+
+
+class Database:
+    """Where a run stores: a fresh SQLite file in ``folder``, or a fresh schema of a PostgreSQL server."""
+
+    def __init__(self, url: str | None) -> None:
+        self.url = url
+        self._schemas: list[str] = []
+        self._folder = tempfile.TemporaryDirectory()
+        self._count = 0
+
+    @property
+    def kind(self) -> str:
+        return "SQLite WAL synchronous=NORMAL" if self.url is None else "PostgreSQL"
+
+    def open(self) -> HistoryBackend:
+        self._count += 1
+        if self.url is None:
+            return SqliteBackend(f"sqlite:///{self._folder.name}/h{self._count}.sqlite3")
+        import psycopg
+
+        schema = f"roomsense_bench_{os.getpid()}_{self._count}"
+        with psycopg.connect(self.url, autocommit=True) as admin:
+            admin.execute(f"CREATE SCHEMA {schema}")
+        self._schemas.append(schema)
+        separator = "&" if "?" in self.url else "?"
+        return open_backend(f"{self.url}{separator}options=-csearch_path%3D{schema}")
+
+    def close(self) -> None:
+        if self._schemas:
+            import psycopg
+
+            with psycopg.connect(self.url, autocommit=True) as admin:
+                for schema in self._schemas:
+                    admin.execute(f"DROP SCHEMA {schema} CASCADE")
+        self._folder.cleanup()
 
 
 def pose(object_id: str, seq: int, t: float) -> Pose:
@@ -72,18 +135,17 @@ def pose(object_id: str, seq: int, t: float) -> Pose:
     )
 
 
-def bench_write(rows: int, batch: int) -> float:
+def bench_write(rows: int, batch: int, database: Database) -> float:
     built = []
     for n in range(rows):
         p = pose(f"o{n % 10}", n, 1000.0 + n * 0.01)
         built.append(pose_row(p, codec.encode(p), p.time + 0.001))
-    with tempfile.TemporaryDirectory() as folder:
-        backend = SqliteBackend(f"sqlite:///{folder}/h.sqlite3")
-        started = time.perf_counter()
-        for i in range(0, rows, batch):
-            backend.write(built[i : i + batch])
-        elapsed = time.perf_counter() - started
-        backend.close()
+    backend = database.open()
+    started = time.perf_counter()
+    for i in range(0, rows, batch):
+        backend.write(built[i : i + batch])
+    elapsed = time.perf_counter() - started
+    backend.close()
     return rows / elapsed
 
 
@@ -93,58 +155,116 @@ def live_poses(count: int) -> list[Pose]:
     return [pose(f"o{n % OBJECTS}", base + n // OBJECTS, time.time()) for n in range(count)]
 
 
-def publisher(endpoint: str, count: int, ready: mp.Event, go: mp.Event) -> None:  # type: ignore[type-arg]
-    deployment = parse_deployment(deployment_text(endpoint))
+def publisher(
+    rooms: list[tuple[str, str]],
+    count: int,
+    ready: mp.Event,  # type: ignore[type-arg]
+    go: mp.Event,  # type: ignore[type-arg]
+) -> None:
+    """Puts ``count`` poses of :data:`OBJECTS` objects, each object in one of ``rooms`` (endpoint, room) in turn,
+    through a session to that room's endpoint: one thread, so the offered load is the same for any rooms."""
     payloads = [(p.object, codec.encode(p)) for p in live_poses(count)]
     encoding = codec.encoding_for(pose("x", 0, 0.0))
-    with open_session(deployment) as session:
-        pubs = {
-            o: session.declare_publisher(
-                f"bench/hist/objects/{o}/pose", encoding=encoding, congestion_control=zenoh.CongestionControl.BLOCK
-            )
-            for o in {o for o, _ in payloads}
+    with ExitStack() as opened:
+        sessions = {
+            endpoint: opened.enter_context(open_session(parse_deployment(deployment_text(endpoint))))
+            for endpoint, _ in rooms
         }
-        tokens = [session.liveliness().declare_token(f"bench/hist/agents/object/{o}") for o in pubs]
+        pubs, tokens = {}, []
+        for n in range(OBJECTS):
+            endpoint, room = rooms[n % len(rooms)]
+            session = sessions[endpoint]
+            key = f"bench/{room}/objects/o{n}/pose"
+            block = zenoh.CongestionControl.BLOCK
+            pubs[f"o{n}"] = (session.declare_publisher(key, encoding=encoding, congestion_control=block), session)
+            tokens.append(session.liveliness().declare_token(f"bench/{room}/agents/object/o{n}"))
+        # The store's subscription reaches each room's router a moment after the store sees the tokens: a sample
+        # put before would be dropped there, for want of a route.
+        deadline = time.monotonic() + 30
+        while not all(pub.matching_status.matching for pub, _ in pubs.values()) and time.monotonic() < deadline:
+            time.sleep(0.02)
         ready.set()
         go.wait()
         for object_id, payload in payloads:
-            pubs[object_id].put(payload, timestamp=session.new_timestamp())  # stamped, as every agent's sample is
+            pub, session = pubs[object_id]
+            pub.put(payload, timestamp=session.new_timestamp())  # stamped, as every agent's sample is
         time.sleep(1.0)
-        for pub in pubs.values():
+        for pub, _ in pubs.values():
             pub.undeclare()
         for token in tokens:
             token.undeclare()
 
 
-def bench_end_to_end(endpoint: str, count: int, validate: bool = True) -> float:
+def bench_end_to_end(endpoint: str, count: int, database: Database, validate: bool = True) -> float:
     deployment = parse_deployment(deployment_text(endpoint))
+    return _store_rate(deployment, None, [(endpoint, "hist")], count, database, validate=validate)
+
+
+def bench_building(building_endpoint: str, room_endpoints: list[str], count: int, database: Database) -> float:
+    """The building's one store on the building router, the objects shared out over the rooms' routers."""
+    building = parse_building(building_text(building_endpoint, room_endpoints))
+    scope = HistoryScope.building(building)
+    rooms = [(endpoint, f"r{i}") for i, endpoint in enumerate(room_endpoints)]
+    return _store_rate(scope.view, scope, rooms, count, database)
+
+
+def _store_rate(
+    deployment: Deployment,
+    scope: HistoryScope | None,
+    rooms: list[tuple[str, str]],
+    count: int,
+    database: Database,
+    *,
+    validate: bool = True,
+) -> float:
+    """Rows per second from the first sample the store got to its last commit, ``count`` poses put by one
+    publisher process over ``rooms`` (endpoint, room)."""
     ctx = mp.get_context("spawn")
     ready, go = ctx.Event(), ctx.Event()
-    proc = ctx.Process(target=publisher, args=(endpoint, count, ready, go))
+    proc = ctx.Process(target=publisher, args=(rooms, count, ready, go))
     proc.start()
-    with tempfile.TemporaryDirectory() as folder:
-        backend = SqliteBackend(f"sqlite:///{folder}/h.sqlite3")
-        store = HistoryAgent(deployment, backend, backfill=False)
-        if not validate:
-            store.ingest.admission = None  # samples stored as they come: the comparison's other side
-        with open_session(deployment) as session, store.start(session):
-            ready.wait(60)
-            time.sleep(0.5)
-            go.set()
-            first = None
-            while store.inserted + store.garbage.total < count:  # a refused sample is never inserted
-                if first is None and store.ingest.received:
-                    first = time.perf_counter()
-                time.sleep(0.001)
-                if first is not None and time.perf_counter() - first > 120:
-                    break
-            elapsed = time.perf_counter() - (first or time.perf_counter())
-            inserted = store.inserted
-            refused = store.garbage.total
-        backend.close()
+    backend = database.open()
+    store = HistoryAgent(deployment, backend, backfill=False, scope=scope)
+    if not validate:
+        store.ingest.admission = None  # samples stored as they come: the comparison's other side
+    with open_session(deployment) as session, store.start(session):
+        ready.wait(60)
+        # Every publisher's tokens seen by the store (through the routers) before the first sample.
+        admission = store.ingest.admission
+        deadline = time.monotonic() + 30
+        while admission is not None and len(admission.sources) < OBJECTS and time.monotonic() < deadline:
+            time.sleep(0.05)
+        time.sleep(0.5)
+        go.set()
+        first = None
+        last, last_change = 0, time.perf_counter()
+        give_up = last_change + 120.0
+        while store.inserted + store.garbage.total < count:  # a refused sample is never inserted
+            now = time.perf_counter()
+            if now > give_up:
+                break
+            if first is None and store.ingest.received:
+                first = now
+            if store.inserted != last:
+                last, last_change = store.inserted, now
+            elif first is not None and now - last_change > QUIET_S:
+                break  # samples lost on the way: the rate is of what was stored, until it was
+            time.sleep(0.001)
+        ended = last_change if store.inserted + store.garbage.total < count else time.perf_counter()
+        elapsed = ended - (first or ended)
+        inserted = store.inserted
+        refused = store.garbage.total
+        held = store.ingest.validation_stats().get("held", 0)
+        received, dropped = store.ingest.received, store.ingest.dropped
+    backend.close()
     proc.join(30)
     if refused:
         print(f"  ({refused} samples refused: {dict(store.garbage.by_reason)})")
+    if inserted + refused < count:
+        print(
+            f"  ({count - inserted - refused} of {count} samples never stored: {received} received, {dropped} dropped,"
+            f" {held} held; nothing more came in {QUIET_S:g} s)"
+        )
     return inserted / max(elapsed, 1e-9)
 
 
@@ -198,6 +318,8 @@ def main() -> int:
     parser.add_argument("--runs", type=int, default=5)
     parser.add_argument("--e2e-rows", type=int, default=200_000)
     parser.add_argument("--points", type=int, default=36_000, help="poses per object in the trajectory table")
+    parser.add_argument("--rooms", type=int, default=3, help="rooms of the building figures (0: none)")
+    parser.add_argument("--db", metavar="URL", help="postgresql://… for the write and end-to-end figures")
     parser.add_argument("--quick", action="store_true", help="the same paths at tiny sizes, in a few seconds")
     args = parser.parse_args()
     if args.quick:
@@ -205,14 +327,30 @@ def main() -> int:
     sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))
     from support.network import free_port, loopback_config
 
-    writes = [bench_write(args.rows, args.batch) for _ in range(args.runs)]
-    endpoint = f"tcp/127.0.0.1:{free_port()}"
-    with zenoh.open(loopback_config("router", listen=[endpoint])):
-        e2e, unchecked = [], []
-        for _ in range(max(1, args.runs // 2)):  # alternating: the machine's load falls on both alike
-            e2e.append(bench_end_to_end(endpoint, args.e2e_rows))
-            unchecked.append(bench_end_to_end(endpoint, args.e2e_rows, validate=False))
-        rows_ms, columns_ms, poses_ms, zenoh_ms = bench_trajectory(endpoint, max(args.runs, 7), args.points)
+    database = Database(args.db)
+    try:
+        writes = [bench_write(args.rows, args.batch, database) for _ in range(args.runs)]
+        endpoint = f"tcp/127.0.0.1:{free_port()}"
+        with zenoh.open(loopback_config("router", listen=[endpoint])):
+            e2e, unchecked = [], []
+            for _ in range(max(1, args.runs // 2)):  # alternating: the machine's load falls on both alike
+                e2e.append(bench_end_to_end(endpoint, args.e2e_rows, database))
+                unchecked.append(bench_end_to_end(endpoint, args.e2e_rows, database, validate=False))
+            rows_ms, columns_ms, poses_ms, zenoh_ms = bench_trajectory(endpoint, max(args.runs, 7), args.points)
+            one_room, building = [], []
+            if args.rooms > 0:
+                building_endpoint = f"tcp/127.0.0.1:{free_port()}"
+                rooms = [f"tcp/127.0.0.1:{free_port()}" for _ in range(args.rooms)]
+                view = parse_building(building_text(building_endpoint, rooms))
+                with ExitStack() as routers:
+                    routers.enter_context(open_router(view.site_view()))
+                    for room in view.rooms:
+                        routers.enter_context(open_router(view.room(room.id)))
+                    for _ in range(max(1, args.runs // 2)):  # alternating, as above
+                        one_room.append(bench_end_to_end(endpoint, args.e2e_rows, database))
+                        building.append(bench_building(building_endpoint, rooms, args.e2e_rows, database))
+    finally:
+        database.close()
     samples = [Sample(p.object, codec.encode(p), hlc_at(p.time)) for p in live_poses(min(args.e2e_rows, 50_000))]
     plain_us, checked_us = cost_per_sample(parse_deployment(deployment_text("tcp/127.0.0.1:7447")), samples, LivePose)
     write_rate, e2e_rate, unchecked_rate = (
@@ -220,7 +358,7 @@ def main() -> int:
         statistics.median(e2e),
         statistics.median(unchecked),
     )
-    print(f"runs {args.runs} (medians), batch {args.batch} rows, SQLite WAL synchronous=NORMAL")
+    print(f"runs {args.runs} (medians), batch {args.batch} rows, {database.kind}")
     print(f"backend write:                     {write_rate:10,.0f} rows/s")
     ratio = e2e_rate / write_rate
     print(f"end to end (Zenoh → decode → commit): {e2e_rate:7,.0f} rows/s  (ratio to backend write {ratio:.2f})")
@@ -232,7 +370,14 @@ def main() -> int:
         f"validation per pose: {checked_us - plain_us:.2f} µs"
         f" (decode alone {plain_us:.2f} µs, decode + validation {checked_us:.2f} µs)"
     )
-    points = f"{args.points:,} points"
+    if args.rooms > 0:
+        one, whole = statistics.median(one_room), statistics.median(building)
+        print(
+            f"one room (one hop): {one:7,.0f} rows/s  | the building's store over {args.rooms} rooms"
+            f" (two hops): {whole:7,.0f} rows/s"
+            f"  (building / one room {whole / one:.2f})"
+        )
+    points = f"{args.points:,} points (SQLite)"
     print(f"trajectory {points}, rows:    {rows_ms:8.1f} ms")
     print(f"trajectory {points}, columns: {columns_ms:8.1f} ms")
     print(f"trajectory {points}, poses:   {poses_ms:8.1f} ms  (full Pose JSON)")

@@ -4,11 +4,11 @@ It is a plain Zenoh application: it subscribes to ``<prefix>/floor/<floor>/occup
 and ``…/events`` and reads their JSON payloads, nothing else of roomsense is needed
 on the wire. Names come from the student registry (SQLite) or the deployment.
 
-    python examples/game_board.py --deployment deployments/e-playground           # browser, http://127.0.0.1:8765
+    python examples/game_board.py --deployment deployments/e-playground           # browser, http://127.0.0.1:8765/#floor
     python examples/game_board.py --deployment deployments/e-playground --terminal
 
-The browser page is served by the standard library's ``http.server`` and updated
-live with server-sent events (``/events``); ``/state`` returns the board as JSON.
+In the browser the board is the floor view of the room's web app (``roomsense web``, docs/web.md:
+the names, a summary per child, time travel); ``--terminal`` draws it here from the Zenoh samples.
 """
 
 from __future__ import annotations
@@ -19,8 +19,6 @@ import logging
 import sys
 import threading
 from collections import deque
-from http import HTTPStatus
-from http.server import BaseHTTPRequestHandler, ThreadingHTTPServer
 from pathlib import Path
 from typing import Any
 
@@ -28,13 +26,12 @@ import zenoh
 
 from roomsense.agents.floor.agent import find_floor
 from roomsense.agents.floor.registry import StudentRegistry, registry_path
-from roomsense.agents.runtime import load_deployment, open_session, run_until_signal
+from roomsense.agents.runtime import load_deployment, open_session, run_agents, run_until_signal
+from roomsense.protocol.building import single_room_building
 from roomsense.protocol.deployment import Deployment
 from roomsense.protocol.floor.config import FloorConfig
 
 log = logging.getLogger("game_board")
-PAGE = Path(__file__).with_name("game_board.html")
-KEEPALIVE_S = 15.0
 
 
 class Board:
@@ -115,49 +112,6 @@ class Board:
         return "\n".join([head, *rows, "", *state["recent"][:4]])
 
 
-def make_handler(board: Board, stop: threading.Event) -> type[BaseHTTPRequestHandler]:
-    class Handler(BaseHTTPRequestHandler):
-        def log_message(self, format: str, *args: Any) -> None:
-            log.debug("%s %s", self.address_string(), format % args)
-
-        def do_GET(self) -> None:
-            if self.path in ("/", "/index.html"):
-                self._send(HTTPStatus.OK, "text/html; charset=utf-8", PAGE.read_bytes())
-            elif self.path == "/state":
-                self._send(HTTPStatus.OK, "application/json", json.dumps(board.state()).encode())
-            elif self.path == "/events":
-                self._stream()
-            else:
-                self._send(HTTPStatus.NOT_FOUND, "text/plain", b"not found\n")
-
-        def _send(self, status: HTTPStatus, kind: str, body: bytes) -> None:
-            self.send_response(status)
-            self.send_header("Content-Type", kind)
-            self.send_header("Content-Length", str(len(body)))
-            self.end_headers()
-            self.wfile.write(body)
-
-        def _stream(self) -> None:
-            self.send_response(HTTPStatus.OK)
-            self.send_header("Content-Type", "text/event-stream")
-            self.send_header("Cache-Control", "no-cache")
-            self.end_headers()
-            version = -1
-            try:
-                while not stop.is_set():
-                    if board.version > version or board.wait_newer(version, KEEPALIVE_S):
-                        state = board.state()
-                        version = state["version"]
-                        self.wfile.write(f"data: {json.dumps(state)}\n\n".encode())
-                    else:
-                        self.wfile.write(b": keepalive\n\n")
-                    self.wfile.flush()
-            except (BrokenPipeError, ConnectionResetError):
-                return
-
-    return Handler
-
-
 def player_names(deployment: Deployment, floor: FloorConfig, db: str | None) -> dict[str, str]:
     """Player id → name: the floor's students, updated from the registry (``db``, or the floor's) if it exists."""
     names = {student.id: student.name for student in floor.students}
@@ -175,34 +129,39 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--students-db", help="student registry (default: the floor's students_db)")
     parser.add_argument("--connect", "-e", action="append", help="zenoh endpoint (default: the deployment's)")
     parser.add_argument("--host", default="127.0.0.1")
-    parser.add_argument("--port", type=int, default=8765, help="HTTP port (0: any free one)")
+    parser.add_argument("--port", type=int, default=8765, help="the web app's HTTP port (0: any free one)")
     parser.add_argument("--terminal", action="store_true", help="draw the board in the terminal instead")
     parser.add_argument("--wait", type=float, default=60.0, help="wait up to S seconds for a router (default 60)")
     args = parser.parse_args(argv)
 
     deployment = load_deployment(args.deployment)
     floor = find_floor(deployment, args.floor)
+    overrides = {"connect": args.connect} if args.connect else {}
+    if not args.terminal:  # the board is the web app's floor view
+        from roomsense.agents.web import WebAgent  # the `web` extra (aiohttp)
+
+        agent = WebAgent(
+            deployment,
+            single_room_building(deployment),
+            single=True,
+            host=args.host,
+            port=args.port,
+            agent_id="game-board",
+        )
+        print(f"game board on {agent.url}#floor (Ctrl-C stops)", flush=True)
+        run_agents(agent, overrides={"wait_s": args.wait, **overrides})
+        return 0
     board = Board(floor, player_names(deployment, floor, args.students_db))
     stop = threading.Event()
-    overrides = {"connect": args.connect} if args.connect else {}
     with open_session(
         deployment, wait_s=args.wait, announce=lambda text: print(text, flush=True), **overrides
     ) as session:
         occupancy = session.declare_subscriber(deployment.keys.floor_occupancy(floor.id), board.on_occupancy)
         events = session.declare_subscriber(deployment.keys.floor_events(floor.id), board.on_event)
         try:
-            if args.terminal:
-                drawer = threading.Thread(target=_draw, args=(board, stop), daemon=True)
-                drawer.start()
-                run_until_signal(stop)
-            else:
-                server = ThreadingHTTPServer((args.host, args.port), make_handler(board, stop))
-                server.daemon_threads = True
-                threading.Thread(target=server.serve_forever, daemon=True).start()
-                print(f"game board on http://{args.host}:{server.server_address[1]}/ (Ctrl-C stops)", flush=True)
-                run_until_signal(stop)
-                server.shutdown()
-                server.server_close()
+            drawer = threading.Thread(target=_draw, args=(board, stop), daemon=True)
+            drawer.start()
+            run_until_signal(stop)
         finally:
             stop.set()
             occupancy.undeclare()

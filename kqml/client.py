@@ -8,6 +8,9 @@
             async for answer in updates:                          # the answer now, then on every change
                 ...
 
+Over TLS with per-agent credentials: ``KqmlClient(host, port, name="app.operator", user="app.operator",
+secret=<its password>, ssl=ssl.create_default_context(cafile="ca.pem"))``.
+
 Patterns and facts are tuples or KQML text. ``sorry`` answers become ``None`` / ``False`` / ``[]``;
 an ``error`` answer raises :class:`~roomsense.kqml.errors.RemoteError`. Messages that answer
 nothing of ours (asks forwarded to us by other agents) arrive on :attr:`KqmlClient.incoming`.
@@ -28,6 +31,7 @@ import asyncio
 import contextlib
 import itertools
 import logging
+import ssl as _ssl
 from collections.abc import AsyncIterator, Callable
 from typing import Any
 
@@ -136,6 +140,10 @@ def _log_status(text: str) -> None:
 class KqmlClient:
     """One connection to a facilitator; safe to use from many tasks of one event loop.
 
+    ``secret`` answers the facilitator's challenge: the room's shared secret, or with ``user`` that
+    agent's own password (per-agent credentials). ``ssl`` (a client :class:`ssl.SSLContext`) speaks
+    TLS, checking the facilitator's certificate for ``server_hostname`` (default: ``host``).
+
     ``reconnect``: open the connection again when it is lost and resubscribe (see the module's
     docstring), for up to ``reconnect_timeout`` seconds; ``on_status`` hears about losses,
     reconnections and giving up, one line each (default: the log, as warnings).
@@ -149,6 +157,9 @@ class KqmlClient:
         name: str | None = None,
         receiver: str | None = "context-manager",
         secret: str | None = None,
+        user: str | None = None,
+        ssl: _ssl.SSLContext | None = None,
+        server_hostname: str | None = None,
         timeout: float = 10.0,
         max_message_bytes: int = DEFAULT_MAX_MESSAGE_BYTES,
         max_depth: int = DEFAULT_MAX_DEPTH,
@@ -161,6 +172,9 @@ class KqmlClient:
         self.name = name
         self.receiver = receiver
         self.secret = secret
+        self.user = user
+        self.ssl = ssl
+        self.server_hostname = server_hostname
         self.timeout = timeout
         self.reconnect = reconnect
         self.reconnect_timeout = reconnect_timeout
@@ -214,7 +228,12 @@ class KqmlClient:
         self._backlog = []
         try:
             async with asyncio.timeout(timeout):
-                self._reader, self._writer = await asyncio.open_connection(self.host, self.port)
+                self._reader, self._writer = await asyncio.open_connection(
+                    self.host,
+                    self.port,
+                    ssl=self.ssl,
+                    server_hostname=(self.server_hostname or self.host) if self.ssl is not None else None,
+                )
         except (OSError, TimeoutError) as exc:
             raise TransportError(f"cannot connect to {self.address}: {exc or type(exc).__name__}") from exc
         try:
@@ -222,6 +241,13 @@ class KqmlClient:
                 await self._handshake()
             if self.name is not None:
                 await self._register(timeout)
+        except TimeoutError:
+            self._drop_connection()
+            tls = "TLS" if self.ssl is not None else "plain TCP"
+            raise TransportError(
+                f"the facilitator at {self.address} did not answer within {timeout:g} s over {tls} "
+                "(a TLS facilitator needs this client's ssl context; a plain one none)"
+            ) from None
         except BaseException:
             self._drop_connection()
             raise
@@ -252,7 +278,7 @@ class KqmlClient:
             challenge = await self._read_one()
             if challenge.name != "challenge":
                 raise AuthenticationFailed(f"expected a challenge, got {challenge}")
-            await self._write_now(auth.answer(challenge, self.secret).encode())
+            await self._write_now(auth.answer(challenge, self.secret, user=self.user).encode())
             reply = await self._read_one()
         if reply.name != "reply":
             raise AuthenticationFailed(_comment(reply))
@@ -267,6 +293,11 @@ class KqmlClient:
             while True:
                 while seen < len(self._backlog):
                     reply = self._backlog[seen]
+                    if reply.name == "challenge":  # the facilitator wants credentials this client was not given
+                        raise AuthenticationFailed(
+                            f"the facilitator at {self.address} asks for credentials: give this client its "
+                            "secret (and, for per-agent credentials, its user)"
+                        )
                     if str(reply.get("in-reply-to")) == reply_with:
                         del self._backlog[seen]
                         if reply.name == "error":

@@ -6,6 +6,10 @@ returns at once. A background thread connects (registering ``name``), sends, rec
 exponential backoff when the facilitator goes away, and reads and logs the facilitator's
 ``error`` answers. The queue is bounded: when it is full the oldest report is dropped and
 counted (:attr:`KqmlReporter.dropped`), so a dead facilitator never blocks an object agent.
+
+``secret`` answers the facilitator's challenge (with ``user``: that agent's own password); ``ssl_context``
+(a client :class:`ssl.SSLContext`) speaks TLS, checking the facilitator's certificate for ``server_hostname``
+(default: ``host``).
 """
 
 from __future__ import annotations
@@ -15,6 +19,7 @@ import contextlib
 import logging
 import select
 import socket
+import ssl
 import threading
 import time
 from typing import Any
@@ -41,6 +46,9 @@ class KqmlReporter:
         receiver: str = "context-manager",
         queue_limit: int = 1000,
         secret: str | None = None,
+        user: str | None = None,
+        ssl_context: ssl.SSLContext | None = None,
+        server_hostname: str | None = None,
         connect_timeout: float = 2.0,
         backoff_initial: float = 0.1,
         backoff_max: float = 5.0,
@@ -50,6 +58,9 @@ class KqmlReporter:
         self.name = name
         self.receiver = receiver
         self.secret = secret
+        self.user = user
+        self.ssl_context = ssl_context
+        self.server_hostname = server_hostname
         self.connect_timeout = connect_timeout
         self.backoff_initial = backoff_initial
         self.backoff_max = backoff_max
@@ -117,12 +128,18 @@ class KqmlReporter:
     def _connect(self) -> socket.socket:
         sock = socket.create_connection((self.host, self.port), timeout=self.connect_timeout)
         sock.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
+        if self.ssl_context is not None:
+            try:
+                sock = self.ssl_context.wrap_socket(sock, server_hostname=self.server_hostname or self.host)
+            except BaseException:
+                sock.close()
+                raise
         parser = Parser()
         if self.secret is not None:
             challenge = self._read_message(sock, parser)
             if challenge is None or challenge.name != "challenge":
                 raise AuthenticationFailed("facilitator sent no challenge")
-            sock.sendall(auth.answer(challenge, self.secret).encode())
+            sock.sendall(auth.answer(challenge, self.secret, user=self.user).encode())
             reply = self._read_message(sock, parser)
             if reply is None or reply.name != "reply":
                 raise AuthenticationFailed(f"authentication refused: {reply}")
@@ -147,12 +164,14 @@ class KqmlReporter:
     def _drain_answers(self, sock: socket.socket) -> bool:
         """Read whatever the facilitator sent (errors are logged); False when it closed the connection."""
         while True:
-            readable, _, _ = select.select([sock], [], [], 0)
-            if not readable:
-                return True
+            buffered = isinstance(sock, ssl.SSLSocket) and sock.pending() > 0  # TLS holds decrypted bytes select misses
+            if not buffered:
+                readable, _, _ = select.select([sock], [], [], 0)
+                if not readable:
+                    return True
             try:
                 data = sock.recv(65536)
-            except BlockingIOError:
+            except (BlockingIOError, ssl.SSLWantReadError, ssl.SSLWantWriteError):
                 return True
             if not data:
                 return False
@@ -170,8 +189,10 @@ class KqmlReporter:
             try:
                 sent = sock.send(view)
                 view = view[sent:]
-            except BlockingIOError:
+            except (BlockingIOError, ssl.SSLWantWriteError):
                 select.select([], [sock], [], 0.5)
+            except ssl.SSLWantReadError:
+                select.select([sock], [], [], 0.5)
 
     def _requeue(self, batch: list[bytes]) -> None:
         """Put an unsent batch back in front of newer reports; what no longer fits is dropped (oldest first)."""

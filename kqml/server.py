@@ -11,8 +11,11 @@ Transport only moves bytes: each connection feeds its bytes to its own increment
 * a malformed message is answered with ``error`` and skipped; a message left open for
   ``partial_timeout`` seconds is discarded with an ``error``; a connection that neither registered
   nor subscribed and sent nothing for ``idle_timeout`` seconds is closed;
-* with a ``secret`` every connection must pass the challenge described in :mod:`.auth` first;
-  binding beyond loopback without a secret is refused unless ``allow_insecure=True``.
+* with a ``secret`` or per-agent ``credentials`` (name → password) every connection must pass the
+  challenge described in :mod:`.auth` first; a connection authenticated by its own credentials
+  speaks only as that name (its ``:sender`` is set to it, it may register no other); binding beyond
+  loopback without either is refused unless ``allow_insecure=True``;
+* with an ``ssl`` context (:class:`ssl.SSLContext`, server side) the server speaks TLS only.
 """
 
 from __future__ import annotations
@@ -24,9 +27,10 @@ import ipaddress
 import itertools
 import logging
 import socket
+import ssl
 import struct
 import threading
-from collections.abc import Coroutine
+from collections.abc import Coroutine, Mapping
 from dataclasses import dataclass, replace
 from typing import Any
 
@@ -57,6 +61,10 @@ class ServerConfig:
     idle_timeout: float | None = 600.0
     partial_timeout: float | None = 10.0
     secret: str | None = None
+    credentials: Mapping[str, str] | None = None
+    """Per-agent passwords by name: a client authenticates as one of them (``:user``) with its own."""
+    ssl: ssl.SSLContext | None = None
+    """Serve TLS with this (server-side) context."""
     allow_insecure: bool = False
     read_chunk: int = 1 << 16
     max_subscriptions: int = 10_000
@@ -106,7 +114,9 @@ class Connection:
         self.ident = ident
         self.name = f"anonymous-{ident}"
         self.registered: set[str] = set()
-        self.authenticated = server.config.secret is None
+        self.authenticated = server.config.secret is None and server.config.credentials is None
+        self.identity: str | None = None
+        """The name this connection authenticated as with its own credentials (it speaks only as that)."""
         self.nonce = ""
         self.peer_address = writer.get_extra_info("peername")
         self._closed = False
@@ -183,10 +193,11 @@ class KqmlServer:
         self, provider: ContextProvider | None = None, config: ServerConfig | None = None, **overrides: Any
     ) -> None:
         self.config = replace(config or ServerConfig(), **overrides)
-        if not _is_loopback(self.config.host) and self.config.secret is None and not self.config.allow_insecure:
+        unauthenticated = self.config.secret is None and self.config.credentials is None
+        if not _is_loopback(self.config.host) and unauthenticated and not self.config.allow_insecure:
             raise KqmlError(
-                f"refusing to listen on {self.config.host!r} without a shared secret; "
-                "set secret=... (or allow_insecure=True on a trusted network)"
+                f"refusing to listen on {self.config.host!r} without a shared secret or per-agent credentials; "
+                "set secret=... or credentials=... (or allow_insecure=True on a trusted network)"
             )
         self.bridge = (
             ContextBridge(provider, name=self.config.bridge_name, max_subscriptions=self.config.max_subscriptions)
@@ -207,13 +218,15 @@ class KqmlServer:
             self.bridge.start()
         try:
             self._server = await asyncio.start_server(
-                self._serve, self.config.host, self.config.port, limit=self.config.read_chunk * 4
+                self._serve, self.config.host, self.config.port, limit=self.config.read_chunk * 4, ssl=self.config.ssl
             )
         except OSError:
             if self.bridge is not None:
                 await self.bridge.close()
             raise
-        log.info("KQML facilitator listening on %s:%d", self.config.host, self.port)
+        log.info(
+            "KQML facilitator listening on %s:%d%s", self.config.host, self.port, " (TLS)" if self.config.ssl else ""
+        )
 
     @property
     def port(self) -> int:
@@ -267,7 +280,7 @@ class KqmlServer:
                 connection.nonce = auth.new_nonce()
                 connection.send_message(auth.challenge(self.config.name, connection.nonce))
             await self._read_loop(connection, reader)
-        except (ConnectionError, asyncio.IncompleteReadError) as exc:
+        except (ConnectionError, asyncio.IncompleteReadError, ssl.SSLError) as exc:
             log.debug("connection %s lost: %s", connection.name, exc)
         except asyncio.CancelledError:
             pass  # the server is closing; ending quietly keeps asyncio's stream callback silent
@@ -339,6 +352,8 @@ class KqmlServer:
         if not connection.authenticated:
             self._authenticate(connection, message)
             return
+        if connection.identity is not None and not self._as_identity(connection, message):
+            return
         try:
             await self.facilitator.dispatch(message, connection)
         except Exception as exc:  # one message's failure must not end the connection or the server
@@ -346,20 +361,42 @@ class KqmlServer:
             self.facilitator.error(connection, message, f"internal error handling {message.verb}: {type(exc).__name__}")
 
     def _authenticate(self, connection: Connection, message: Performative) -> None:
-        secret = self.config.secret
-        assert secret is not None
         if message.name != "authenticate":
             self._refuse(connection, "authentication required: answer the challenge with authenticate first")
             return
-        if not auth.verify(secret, connection.nonce, message.gets("digest") or ""):
-            self._refuse(connection, "authentication failed")
+        user = message.gets("user")
+        credentials = self.config.credentials or {}
+        if user:
+            secret = credentials.get(user)
+        elif self.config.secret is None:
+            self._refuse(connection, "authentication failed: this facilitator takes per-agent credentials (:user)")
+            return
+        else:
+            secret = self.config.secret
+        if secret is None or not auth.verify(secret, connection.nonce, message.gets("digest") or ""):
+            self._refuse(connection, f"authentication failed{f' for {user}' if user else ''}")
             return
         connection.authenticated = True
+        connection.identity = user or None
         reply = Performative("reply", [(":sender", self.config.name), (":receiver", connection.name)])
         if message.get("reply-with") is not None:
             reply.set("in-reply-to", message.get("reply-with"))
         reply.set("content", "authenticated")
         connection.send_message(reply)
+
+    def _as_identity(self, connection: Connection, message: Performative) -> bool:
+        """Make a message of a connection with its own credentials speak as its identity; False if refused."""
+        identity = connection.identity
+        assert identity is not None
+        if message.name in ("register", "unregister"):
+            name = message.get("name", identity)
+            if str(name).lower() != identity.lower():
+                self.facilitator.error(
+                    connection, message, f"{identity} may register only as {identity}, not as {name}"
+                )
+                return False
+        message.set("sender", identity)
+        return True
 
     def _refuse(self, connection: Connection, comment: str) -> None:
         self.stats.auth_failures += 1

@@ -33,6 +33,7 @@ from .deployment import (
     ObjectConfig,
     TagEntry,
     ValidationConfig,
+    WebConfig,
     ZenohConfig,
     Zone,
     validate_contents,
@@ -86,6 +87,7 @@ class Building(ConfigStruct, frozen=True):
     context: ContextConfig = ContextConfig()
     agent: ObjectAgentConfig = ObjectAgentConfig()
     validation: ValidationConfig = ValidationConfig()
+    web: WebConfig = WebConfig()
     root: str = ""
     """The folder the building was loaded from (set by the loader, never in the file)."""
 
@@ -135,6 +137,7 @@ class Building(ConfigStruct, frozen=True):
             context=room.context or self.context,
             agent=self.agent,
             validation=self.validation,
+            web=self.web,
             carpets=own + others,
             tags=room.tags,
             tag_map_file=room.tag_map_file,
@@ -143,6 +146,7 @@ class Building(ConfigStruct, frozen=True):
             floors=room.floors,
             tag_grids=room.tag_grids,
             terminals=room.terminals,
+            visitors=tuple(obj.id for other in self.rooms if other.id != room.id for obj in other.objects),
             root=self.root,
         )
 
@@ -161,6 +165,7 @@ class Building(ConfigStruct, frozen=True):
             context=self.context,
             agent=self.agent,
             validation=self.validation,
+            web=self.web,
             carpets=self.carpets(),
             objects=tuple(obj for room in self.rooms for obj in room.objects),
             terminals=tuple(terminal for room in self.rooms for terminal in room.terminals),
@@ -196,6 +201,7 @@ def single_room_building(deployment: Deployment) -> Building:
         context=deployment.context,
         agent=deployment.agent,
         validation=deployment.validation,
+        web=deployment.web,
         root=deployment.root,
     )
 

@@ -78,6 +78,14 @@ class HistoryConfig(ConfigStruct, frozen=True):
     """How often the store checks that its database file is still the one it opened and writable."""
 
 
+class WebConfig(ConfigStruct, frozen=True):
+    """Where ``roomsense web`` serves the room's page (``roomsense up`` starts it there too)."""
+
+    enabled: bool = True
+    host: str = "127.0.0.1"
+    port: int = 8080
+
+
 class ValidationConfig(ConfigStruct, frozen=True):
     """What a sample must be to count: the limits every receiver (context, history, KQML bridge) applies.
 
@@ -218,6 +226,9 @@ class MotionConfig(ConfigStruct, frozen=True):
 
     route: Literal["waypoints", "test1", "test2", "static"] = "waypoints"
     waypoints: tuple[tuple[float, float, float], ...] = ()
+    carpets: tuple[str, ...] = ()
+    """The carpet of each waypoint, by id (empty, or fewer than the waypoints: the object's carpet): a route
+    across carpets, and in a building across rooms. A move between two carpets is a carry: no reader reads."""
     speed_cm_s: float = 20.0
     turn_deg_s: float = 45.0
     dwell_s: float = 2.0
@@ -269,6 +280,7 @@ class Deployment(ConfigStruct, frozen=True):
     context: ContextConfig = ContextConfig()
     agent: ObjectAgentConfig = ObjectAgentConfig()
     validation: ValidationConfig = ValidationConfig()
+    web: WebConfig = WebConfig()
     carpets: tuple[Carpet, ...] = ()
     tags: tuple[TagEntry, ...] = ()
     tag_map_file: str = ""
@@ -277,6 +289,8 @@ class Deployment(ConfigStruct, frozen=True):
     floors: tuple[FloorConfig, ...] = ()
     tag_grids: tuple[TagGridConfig, ...] = ()
     terminals: tuple[TerminalConfig, ...] = ()
+    visitors: tuple[str, ...] = ()
+    """Ids of objects listed in a building's other rooms, which may walk in (set by ``Building.room``)."""
     root: str = ""
     """The folder the deployment was loaded from (set by the loader, never in the file)."""
 

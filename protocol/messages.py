@@ -148,6 +148,7 @@ class Pose(Sequenced, frozen=True, tag="pose", tag_field="type"):
     hlc: Hlc = ""
     quality: Flags = ()
     room: Name = ""
+    """The room the pose was made in (the room of the carpet its reads lie on); empty in older samples."""
 
 
 # ---------------------------------------------------------------- object events
@@ -192,7 +193,25 @@ class ReaderUp(Stamped, frozen=True, tag="reader-up", tag_field="type"):
     reader: Name
 
 
-ObjectEvent = ObjectAppeared | ObjectMoved | ObjectPlaced | ObjectLifted | ReaderDown | ReaderUp
+class ObjectLeaving(Stamped, frozen=True, tag="object-leaving", tag_field="type"):
+    """The object is on a carpet of room ``to_room``: its agent's last message in this room.
+
+    Published on the room it leaves, before the agent speaks under ``to_room``'s prefix; the
+    room's context lets the object go without an ``ObjectLost``.
+    """
+
+    to_room: Id
+
+
+class ObjectEntering(Stamped, frozen=True, tag="object-entering", tag_field="type"):
+    """The agent's first message in a room it came into from ``from_room``; its first pose there follows."""
+
+    from_room: Id
+
+
+ObjectEvent = (
+    ObjectAppeared | ObjectMoved | ObjectPlaced | ObjectLifted | ReaderDown | ReaderUp | ObjectLeaving | ObjectEntering
+)
 """The union carried on ``<prefix>/objects/<id>/events``."""
 
 # ---------------------------------------------------------------- context events
@@ -234,8 +253,49 @@ class ObjectLost(Stamped, frozen=True, tag="object-lost", tag_field="type"):
     """The object's agent is gone (its liveliness token disappeared)."""
 
 
-ContextEvent = ZoneEntered | ZoneLeft | ProximityBegan | ProximityEnded | FacingBegan | FacingEnded | ObjectLost
+class ObjectLeftRoom(Stamped, frozen=True, tag="object-left-room", tag_field="type"):
+    """The object went from this room to ``to_room`` (its agent said so): it is no longer this room's."""
+
+    to_room: Id
+
+
+class ObjectEnteredRoom(Stamped, frozen=True, tag="object-entered-room", tag_field="type"):
+    """The object came into this room from ``from_room``; ``pose`` is its first pose here."""
+
+    from_room: Id
+    pose: Pose | None = None
+
+
+ContextEvent = (
+    ZoneEntered
+    | ZoneLeft
+    | ProximityBegan
+    | ProximityEnded
+    | FacingBegan
+    | FacingEnded
+    | ObjectLost
+    | ObjectLeftRoom
+    | ObjectEnteredRoom
+)
 """The union carried on ``<prefix>/context/events``."""
+
+# ---------------------------------------------------------------- building events
+# Derived by the building context agent on ``<site>/building/context/events``; ``seq`` counts its own events.
+
+
+class ObjectChangedRoom(Stamped, frozen=True, tag="object-changed-room", tag_field="type"):
+    """``object`` is in ``room`` now, after ``from_room``: its agent handed it over (its token and poses there).
+
+    ``seq`` counts the building context agent's own events (from its start time in ms); ``time`` is when it
+    decided, on its session's clock.
+    """
+
+    from_room: Id
+    room: Id
+
+
+BuildingEvent = ObjectChangedRoom
+"""The union carried on ``<site>/building/context/events``."""
 
 # ---------------------------------------------------------------- floor events
 
@@ -310,7 +370,18 @@ class LocationEstimate(msgspec.Struct, frozen=True, tag="location-estimate", tag
     """Flags such as ``"fallback:wa"`` (multilateration fell back) or ``"unknown-tags:2"``."""
 
 
-AnyMessage = TagRead | Scan | Pose | ObjectEvent | ContextEvent | FloorEvent | Occupancy | TagList | LocationEstimate
+AnyMessage = (
+    TagRead
+    | Scan
+    | Pose
+    | ObjectEvent
+    | ContextEvent
+    | BuildingEvent
+    | FloorEvent
+    | Occupancy
+    | TagList
+    | LocationEstimate
+)
 """Every message: each is tagged by ``type``, so this one union decodes any roomsense payload."""
 
 SCHEMAS: dict[type, str] = {cls: cls.__struct_config__.tag for cls in get_args(AnyMessage)}

@@ -6,13 +6,19 @@ import argparse
 
 from roomsense.agents.history.agent import HistoryAgent
 from roomsense.agents.history.backends import open_backend
+from roomsense.agents.history.scope import history_scope
 from roomsense.agents.runtime import run_agents
 
-from .command import Command, add_deployment_flag, add_duration_flag, add_zenoh_flags, deployment_of, zenoh_overrides
+from .command import Command, add_deployment_flag, add_duration_flag, add_zenoh_flags, zenoh_overrides
 
 
 def _configure(parser: argparse.ArgumentParser) -> None:
     add_deployment_flag(parser)
+    parser.epilog = (
+        "In a building: --room building runs the building's one store (every room without a [rooms.history] of its"
+        " own, answering <site>/building/history/** and each of those rooms' history/**); --room ROOM runs the"
+        " store of a room that has a [rooms.history] of its own."
+    )
     parser.add_argument("--id", default="main", help="the store's id in its liveliness token (default main)")
     parser.add_argument(
         "--db",
@@ -32,11 +38,12 @@ def _configure(parser: argparse.ArgumentParser) -> None:
 
 
 def _run(args: argparse.Namespace) -> int:
-    deployment = deployment_of(args)
+    scope = history_scope(args.deployment, args.room)
+    deployment = scope.view
     url = args.db or deployment.resolve_url(deployment.history.db)
     backend = open_backend(url, synchronous=args.synchronous)
     try:
-        agent = HistoryAgent(deployment, backend, agent_id=args.id, backfill=not args.no_backfill)
+        agent = HistoryAgent(deployment, backend, agent_id=args.id, backfill=not args.no_backfill, scope=scope)
         run_agents(agent, overrides=zenoh_overrides(args), duration_s=args.duration)
     finally:
         backend.close()

@@ -19,7 +19,7 @@ import sys
 
 from roomsense.agents.runtime.deployment import DeploymentNotFound
 from roomsense.agents.runtime.errors import UsageError
-from roomsense.agents.runtime.kqml import kqml_secret
+from roomsense.agents.runtime.kqml import kqml_client_options, kqml_secret
 from roomsense.kqml.client import KqmlClient, Subscription
 from roomsense.kqml.errors import KqmlError, KqmlSyntaxError, TransportError
 from roomsense.kqml.memory import MemoryProvider
@@ -79,6 +79,7 @@ def _find_the_facilitator(args: argparse.Namespace) -> None:
     else:
         host, port = deployment.kqml.host, deployment.kqml.port
         args.deployment_secret = kqml_secret(deployment)
+        args.kqml_options = dict(kqml_client_options(deployment))  # in the secure profile: TLS, user, password
     args.host = host if args.host is None else args.host
     args.port = port if args.port is None else args.port
 
@@ -198,11 +199,14 @@ def _status(text: str) -> None:
 async def _client(args: argparse.Namespace) -> int:
     if args.reconnect < 0:
         raise UsageError(f"--reconnect must be >= 0 seconds, got {args.reconnect:g}")
+    options = getattr(args, "kqml_options", {})
     async with KqmlClient(
         args.host,
         args.port,
-        name=args.name,
-        secret=_secret(args),
+        name=args.name or options.get("user"),
+        secret=_secret(args) or options.get("secret"),
+        user=options.get("user"),
+        ssl=options.get("ssl"),
         timeout=args.timeout,
         reconnect=args.reconnect > 0,
         reconnect_timeout=args.reconnect,

@@ -15,7 +15,9 @@ def _configure(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--figure", "-f", required=True, choices=[*FIGURES, "all"], help="figure to reproduce")
     parser.add_argument("--runs", "-n", type=int, default=1000, help="independent runs per point (default: 1000)")
     parser.add_argument("--seed", "-s", type=int, default=0, help="random seed (default: 0)")
-    parser.add_argument("--out", "-o", default="interference-figures", help="output folder for CSV and PNG")
+    parser.add_argument(
+        "--out", "-o", default="var/figures", help="output folder for CSV and PNG (default var/figures, git-ignored)"
+    )
     parser.add_argument("--nls", action="store_true", help="add the nonlinear least-squares refinement as NLS")
     parser.add_argument(
         "--fading",
@@ -53,7 +55,7 @@ def _run(args: argparse.Namespace) -> int:
         if not args.no_plot and write_png(data, out / f"fig{figure_id}{suffix}.png"):
             written.append(str(out / f"fig{figure_id}{suffix}.png"))
         elif not args.no_plot:
-            written.append("no PNG: install the 'plot' extra (matplotlib)")
+            written.append("no PNG: install the 'plot' extra: pip install 'roomsense[plot]' (matplotlib)")
         print("wrote " + ", ".join(written) + "\n", flush=True)
     return 0
 

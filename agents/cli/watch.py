@@ -63,6 +63,14 @@ def details(message: Any) -> str:
         return f"{message.other} at {message.distance:.0f}cm"
     if isinstance(message, (m.FacingBegan, m.FacingEnded)):
         return f"{message.target_kind} {message.target}"
+    if isinstance(message, (m.ObjectLeaving, m.ObjectLeftRoom)):
+        return f"to {message.to_room}"
+    if isinstance(message, m.ObjectEntering):
+        return f"from {message.from_room}"
+    if isinstance(message, m.ObjectEnteredRoom):
+        return f"from {message.from_room}" + (f" {_pose_text(message.pose)}" if message.pose is not None else "")
+    if isinstance(message, m.ObjectChangedRoom):
+        return f"{message.from_room} -> {message.room}"
     if isinstance(message, (m.PlayerEntered, m.PlayerLeft)):
         return f"floor {message.floor} tile {message.tile} tag {message.tag}"
     if isinstance(message, m.Occupancy):

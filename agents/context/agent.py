@@ -31,15 +31,16 @@ from typing import Any
 
 import zenoh
 
-from roomsense.agents.runtime import Agent, Bus, GarbageCounter, Item, Request, SampleWorker, put_message
+from roomsense.agents.runtime import Agent, Bus, GarbageCounter, Item, Replies, Request, SampleWorker, put_message
 from roomsense.agents.runtime.kqml import serve_kqml
 from roomsense.kqml.server import KqmlServerThread
 from roomsense.protocol.deployment import Deployment
 from roomsense.protocol.validation import Admission
 
+from .errors import QueryError
 from .intake import Intake, TokenChange
 from .kqml_provider import ZenohContextProvider
-from .queries import answer
+from .queries import answer, concrete_keys
 from .rebuild import TOKEN_KINDS, gather, restore
 from .state import ContextState
 from .watchers import Unwatch, Watcher, Watchers
@@ -133,7 +134,13 @@ class ContextAgent(Agent):
         stop.wait()
 
     def stop(self) -> None:
-        """Stop the KQML facilitator and its provider."""
+        """End every relation (its inputs are closed: nothing comes after), then stop the KQML facilitator."""
+        if self._publisher is not None:
+            with self.lock:
+                ended = self.state.end_everything()
+            self._publish(ended)
+            if ended:
+                log.info("context agent %s stopping: %d relations ended", self.agent_id, len(ended))
         server, self.kqml_server = self.kqml_server, None
         if server is not None:
             server.stop()
@@ -185,8 +192,11 @@ class ContextAgent(Agent):
             with self.lock:
                 restored = restore(self.state, room, self.keys, self.garbage, self.admission, time.time())
                 self._stamps.clear()
+                announced = self.state.announce_everything()
         finally:
             self._ready.set()
+        if self._publisher is not None:
+            self._publish(announced)
         self._watchers.notify(REBUILT)
         log.info("context rebuilt from %d live agents: %d objects with a pose", len(room.tokens), restored)
         return restored
@@ -241,13 +251,38 @@ class ContextAgent(Agent):
     # ---------------------------------------------------------------- queries
 
     def _answer(self, request: Request) -> Any:
-        return self.query(request.path[1:], request.params)
+        path = request.path[1:]
+        if any("*" in chunk for chunk in path):
+            return self._every_key(request.key, request.params)
+        return self.query(path, request.params)
+
+    def _every_key(self, asked: str, params: dict[str, str]) -> Replies:
+        """A wildcard get (``context/**``, ``context/objects/*``): one reply per concrete key it matches."""
+        wanted = zenoh.KeyExpr(asked)
+        base = f"{self.keys.prefix}/context"
+        self._ready.wait(self.rebuild_timeout_s * 2)
+        replies = Replies()
+        with self.lock:
+            for path in concrete_keys(self.state):
+                key = "/".join((base, *path))
+                if wanted.intersects(zenoh.KeyExpr(key)):
+                    replies.append((key, answer(self.state, path, params, stats=self.stats)))
+        return replies
 
     def query(self, path: list[str], params: dict[str, str]) -> Any:
         """The answer to ``<prefix>/context/<path>`` (see :mod:`.queries`), once a running rebuild is done."""
         self._ready.wait(self.rebuild_timeout_s * 2)
         with self.lock:
+            if path[:1] == ["sources"]:
+                return self._sources(path[1:])
             return answer(self.state, path, params, stats=self.stats)
+
+    def _sources(self, rest: list[str]) -> Any:
+        """``context/sources/<id>``: the session (Zenoh id) the agent takes the object's samples from, or ""."""
+        if len(rest) != 1:
+            raise QueryError("ask context/sources/<object id>")
+        source = "" if self.admission is None else self.admission.sources.source_of(rest[0])
+        return {"object": rest[0], "source": source}
 
     def stats(self) -> dict[str, Any]:
         """The agent's counters (``context/stats``; the caller holds :attr:`lock`)."""
@@ -259,5 +294,6 @@ class ContextAgent(Agent):
             "published": self.published,
             "garbage": dict(self.garbage.by_reason),
             "refused": self.garbage.snapshot(),
+            "rooms": {"left": self.state.left, "entered": self.state.entered},
             **admission,
         }

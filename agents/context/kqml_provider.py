@@ -189,7 +189,7 @@ class ZenohContextProvider:
                 raise ProviderError("(trajectory obj t1 t2 ?points) needs obj, t1 and t2 bound")
             start, end = _number(t1, "t1"), _number(t2, "t2")
             body = await self._get(f"objects/{self._chunk(obj)}/trajectory", f"from={start!r};to={end!r}")
-            points = tuple((t, x, y, h) for t, x, y, h, _ in body.get("rows", ()))
+            points = tuple(tuple(row[:4]) for row in body.get("rows", ()))  # [t, x, y, heading, seq, …]
             return [(obj, t1, t2, points)]
         if len(args) != 4:
             raise ProviderError(f"(where-at obj t ?x ?y) takes 4 arguments, got {len(args)}")

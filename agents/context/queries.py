@@ -21,7 +21,24 @@ from typing import Any
 from .errors import QueryError
 from .state import ContextState
 
-KEYS = "objects, objects/<id>, zones, zones/<zone>, nearest, near, facing, tiles, terminals, stats"
+KEYS = "objects, objects/<id>, zones, zones/<zone>, nearest, near, facing, tiles, terminals, stats, sources/<id>"
+
+
+def concrete_keys(state: ContextState) -> list[list[str]]:
+    """Every key answered without parameters, as paths under ``context/``: what a wildcard get is answered with
+    (``nearest`` needs a point or an object, so it is asked by name only)."""
+    zones = state.zones_of()
+    return [
+        ["objects"],
+        *(["objects", object_id] for object_id in state.object_ids()),
+        ["zones"],
+        *(["zones", zone_id] for zone_id in sorted(zones)),
+        ["near"],
+        ["facing"],
+        ["tiles"],
+        ["terminals"],
+        ["stats"],
+    ]
 
 
 def _float(params: dict[str, str], name: str) -> float:

@@ -23,7 +23,7 @@ import zenoh
 from roomsense.agents.runtime import GarbageCounter
 from roomsense.protocol.errors import KeyExprError
 from roomsense.protocol.keys import Keys
-from roomsense.protocol.messages import ObjectEvent, Occupancy, Pose
+from roomsense.protocol.messages import ObjectEntering, ObjectEvent, ObjectLeaving, Occupancy, Pose
 from roomsense.protocol.validation import Admission, SampleRefused, reasons, source_id
 
 from .state import ContextState
@@ -129,16 +129,19 @@ def restore(
             for refused_key, refused in released.refused:
                 garbage.count(refused_key, refused.reason, str(refused))
     restored: set[str] = set()
+    this_room = keys.prefix.split("/", 1)[1]
     for snapshot in room.objects:
         key = _state_key(keys, snapshot.object)
         if admission is not None and not _admitted(snapshot, admission, key, garbage, now):
             continue
         after = -1
         if snapshot.pose is not None:
-            state.update_pose(snapshot.pose)
+            if snapshot.pose.room in ("", this_room):  # not a pose of the room it came from, before its first here
+                state.update_pose(snapshot.pose)
             after = snapshot.pose.seq
         for message in snapshot.messages:
-            if not isinstance(message, Pose) and message.seq > after:
+            # A handover's messages are for the contexts that saw it live; the token says where the object is now.
+            if not isinstance(message, Pose | ObjectLeaving | ObjectEntering) and message.seq > after:
                 state.apply_object_event(message)
         if snapshot.object in state and state.tracked(snapshot.object).pose is not None:
             restored.add(snapshot.object)

@@ -155,6 +155,11 @@ class FloorAgent(Agent):
                 self._overran(period)
                 next_start = time.monotonic()
 
+    def quiesce(self) -> None:
+        """A clean stop: everyone on the floor leaves it now, so no tile counts the time the floor is off."""
+        for tile, player, tag in self.tracker.occupancy():
+            self._publish(PlayerLeft, player, tile, tag)
+
     def stop(self) -> None:
         if self._pool is not None:
             self._pool.shutdown(wait=True)
@@ -262,21 +267,16 @@ class FloorAgent(Agent):
         return transitions
 
     def _publish_event(self, transition: Transition) -> None:
+        kind = PlayerEntered if transition.kind == "entered" else PlayerLeft
+        self._publish(kind, transition.player, transition.tile, transition.tag)
+
+    def _publish(self, kind: type[PlayerEntered | PlayerLeft], player: str, tile: int, tag: str) -> None:
         unix, hlc, timestamp = self.bus.stamp()
         self._seq += 1
-        kind = PlayerEntered if transition.kind == "entered" else PlayerLeft
-        event = kind(
-            object=transition.player,
-            seq=self._seq,
-            time=unix,
-            floor=self.floor.id,
-            tile=transition.tile,
-            tag=transition.tag,
-            hlc=hlc,
-        )
+        event = kind(object=player, seq=self._seq, time=unix, floor=self.floor.id, tile=tile, tag=tag, hlc=hlc)
         self.bus.put(self.keys.floor_events(self.floor.id), event, timestamp=timestamp)
         self.stats.events += 1
-        log.info("floor %s: %s %s tile %d", self.floor.id, transition.player, transition.kind, transition.tile)
+        log.info("floor %s: %s %s tile %d", self.floor.id, player, event.__struct_config__.tag, tile)
 
     def _publish_occupancy(self, cycle_ms: float, errors: int) -> None:
         unix, hlc, timestamp = self.bus.stamp()

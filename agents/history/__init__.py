@@ -1,5 +1,8 @@
 """The movement-history store: every pose and event of the room, durable and queryable by time.
 
+In a building one store keeps every room (``roomsense agent history --room building``), or a room
+keeps its own (``[rooms.history]``); every row knows its room.
+
 ==================  ===================================================================
 module              what
 ==================  ===================================================================
@@ -12,6 +15,7 @@ module              what
 :mod:`.quarantine`  rows the store could not take, set aside with the reason
 :mod:`.backends`    the storage interface, :func:`~.backends.open_backend`, SQLite, PostgreSQL
 :mod:`.queries`     answers to ``<prefix>/history/**``
+:mod:`.scope`       which rooms a store keeps and which history keys it answers
 :mod:`.timeparse`   times and ``_time`` ranges of queries
 :mod:`.records`     the rows, and what makes one storable
 :mod:`.errors`      the store's exception hierarchy

@@ -14,7 +14,11 @@ Its parts, each in a module of its own:
   :class:`~.backends.HistoryBackend` (SQLite or PostgreSQL), quarantines rows it
   cannot store, spools while the database refuses writes and checks the
   database's health;
-* :class:`~.queries.HistoryQueries` answers ``<prefix>/history/**``.
+* :class:`~.queries.HistoryQueries` answers ``<prefix>/history/**``;
+* :class:`~.scope.HistoryScope` says which rooms the store keeps and which history keys it
+  answers: a single room's, or in a building the building's one store (every room without a
+  store of its own, ``<site>/building/history/**`` and each kept room's ``history/**``) or a
+  room's own.
 
 Liveliness tokens of object agents and terminals go to the ingest (which source
 speaks for which object: it judges live samples and the messages of state replies
@@ -29,11 +33,12 @@ from __future__ import annotations
 import logging
 import threading
 import time
+from collections.abc import Callable
 from typing import Any
 
 import zenoh
 
-from roomsense.agents.runtime import Agent, Bus, GarbageCounter, Request
+from roomsense.agents.runtime import Agent, Bus, GarbageCounter, QueryRefused, Request, reply_json
 from roomsense.protocol.deployment import Deployment
 from roomsense.protocol.errors import KeyExprError
 
@@ -42,6 +47,7 @@ from .backfill import Backfiller, MessageCheck
 from .gaps import GapTracker
 from .ingest import HistoryIngest
 from .queries import HistoryQueries
+from .scope import HistoryScope, Served
 from .store import HistoryStore
 
 log = logging.getLogger(__name__)
@@ -56,6 +62,9 @@ QUIESCE_MAX_S = 3.0
 
 class HistoryAgent(Agent):
     """Stores what flows on the room's keys into ``backend`` and serves the history queryable.
+
+    ``scope`` says which rooms it keeps and which history keys it answers (default: the one room of
+    ``deployment``, :meth:`HistoryScope.single_room`); with a scope, ``deployment`` is the scope's view.
 
     The backend is the caller's: it is read when the agent is made (the last
     stored number of every object) and stays open after :meth:`close`.
@@ -77,11 +86,16 @@ class HistoryAgent(Agent):
         backfill_delay_s: float = 0.2,
         backfill_timeout_s: float = 3.0,
         check: MessageCheck | None = None,
+        scope: HistoryScope | None = None,
     ) -> None:
-        super().__init__(deployment, agent_id)
+        scope = HistoryScope.single_room(deployment) if scope is None else scope
+        super().__init__(scope.view, agent_id)
+        self.scope = scope
+        self.sources_keys = scope.keys
+        """The keys tokens and object states are read with (site-wide for a building's stores)."""
         self.backend = backend
         self.garbage = GarbageCounter(log, "history")
-        settings = deployment.history
+        settings = scope.view.history
         self.gaps = GapTracker(backend.last_seqs())
         self.store = HistoryStore(
             backend,
@@ -94,7 +108,7 @@ class HistoryAgent(Agent):
             on_fresh=self._database_is_new,
         )
         self.backfiller = Backfiller(
-            self.keys,
+            scope,
             self.gaps,
             self.store,
             self.garbage,
@@ -104,7 +118,7 @@ class HistoryAgent(Agent):
             check=check,
         )
         self.ingest = HistoryIngest(
-            self.keys,
+            scope,
             self.gaps,
             self.store,
             self.garbage,
@@ -113,7 +127,15 @@ class HistoryAgent(Agent):
         )
         if check is None:
             self.backfiller.check = self.ingest.check_replayed
-        self.queries = HistoryQueries(backend, stats=self.stats)
+        known = frozenset(obj.id for obj in self.deployment.objects) | frozenset(self.deployment.visitors)
+        known |= frozenset(terminal.id for terminal in self.deployment.terminals)
+        zones = tuple(sorted({zone.id for zone in self.deployment.zones}))
+        self.queries = {
+            served.key: HistoryQueries(
+                backend, stats=self.stats, rooms=served.rooms, building=served.building, known=known, zones=zones
+            )
+            for served in scope.served
+        }
 
     # ---------------------------------------------------------------- hooks
 
@@ -122,9 +144,10 @@ class HistoryAgent(Agent):
         # Token changes are watched before the ingest asks for the live tokens: none falls between the two.
         tokens = bus.worker(self._on_token, name="history-tokens")
         for kind in TOKEN_KINDS:
-            bus.watch_tokens(self.keys.agent(kind, "*"), tokens.push)
+            bus.watch_tokens(self.sources_keys.agent(kind, "*"), tokens.push)
         self.ingest.declare(bus)
-        bus.serve(self.keys.history_queryable(), self._answer, name="history-queries")
+        for served in self.scope.served:
+            bus.serve(served.key, self._answerer(served), name=f"history-queries-{served.room}")
         self.backfiller.start(bus.session)
 
     def run(self, stop: threading.Event) -> None:
@@ -153,21 +176,40 @@ class HistoryAgent(Agent):
         self.store.close()
 
     def describe(self) -> str:
-        return f"{super().describe()}, storing into {self.backend.redacted_url}"
+        scope = self.scope.describe()
+        return f"{super().describe()}{', ' + scope if scope else ''}, storing into {self.backend.redacted_url}"
 
-    def _answer(self, request: Request) -> bytes:
-        return self.queries.answer(request.path[1:], request.params)
+    def _answerer(self, served: Served) -> Callable[[Request], None]:
+        """The answer function of one history queryable: it replies on the concrete key of its room (a query for
+        ``<site>/*/history/…`` gets one reply per queryable, each naming its room)."""
+        queries = self.queries[served.key]
+
+        def answer(request: Request) -> None:
+            path = served.path_of(request.key)
+            if path is None:
+                raise QueryRefused(f"key {request.key!r} is not one {served.key} answers")
+            if any("*" in chunk for chunk in path):  # as a Zenoh storage answers: one reply per key it matches
+                wanted = zenoh.KeyExpr(request.key)
+                for concrete in queries.concrete_paths():
+                    key = served.reply_key(concrete)
+                    if wanted.intersects(zenoh.KeyExpr(key)):
+                        reply_json(request.query, key, queries.answer(concrete, request.params))
+                return
+            reply_json(request.query, served.reply_key(path), queries.answer(path, request.params))
+
+        return answer
 
     # ---------------------------------------------------------------- tokens
 
     def _on_token(self, sample: zenoh.Sample) -> None:
+        key = str(sample.key_expr)
         try:
-            kind, object_id = self.keys.parse_agent_key(str(sample.key_expr))
+            kind, object_id = self.sources_keys.parse_agent_key(key)
         except KeyExprError as exc:
-            self.garbage.count(str(sample.key_expr), "bad token key", str(exc))
+            self.garbage.count(key, "bad token key", str(exc))
             return
         alive = sample.kind == zenoh.SampleKind.PUT
-        self.ingest.token_changed(kind, object_id, alive)
+        self.ingest.token_changed(kind, object_id, alive, self.sources_keys.room_of(key) or "")
         if alive and kind == "object":
             self.backfiller.request(object_id)
 

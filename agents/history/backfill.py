@@ -14,6 +14,12 @@ counted in ``restarts``. Numbers published (within a run) that no ring holds any
 more are ``lost``. A reply without ``seq_base`` (an agent older than the field)
 falls back on the jump's width: one wider than :data:`RESTART_JUMP` is taken for
 a restart.
+
+A building's stores ask site-wide (``<site>/*/objects/<id>/state``): an object that moved
+answers from the room it is in now, with the messages it published in every room. Each
+message is stored with the room it names (a pose's ``room``, an event's pose's), else the
+room of the message before it, else the room that answered (see :func:`_rooms_of`); a message of a room the store
+does not keep is another store's, so its number counts as seen, not missing.
 """
 
 from __future__ import annotations
@@ -29,11 +35,11 @@ import zenoh
 from roomsense.agents.runtime import AgentError, GarbageCounter
 from roomsense.protocol import codec
 from roomsense.protocol.errors import KeyExprError
-from roomsense.protocol.keys import Keys
 from roomsense.protocol.messages import ObjectEvent, Pose
 
 from .gaps import GapTracker
-from .records import Row, event_row, pose_row
+from .records import Row, event_row, message_room, pose_row
+from .scope import HistoryScope
 from .store import HistoryStore
 
 log = logging.getLogger(__name__)
@@ -66,7 +72,7 @@ class Backfiller:
 
     def __init__(
         self,
-        keys: Keys,
+        scope: HistoryScope,
         gaps: GapTracker,
         store: HistoryStore,
         garbage: GarbageCounter,
@@ -76,7 +82,8 @@ class Backfiller:
         timeout_s: float = 3.0,
         check: MessageCheck | None = None,
     ) -> None:
-        self.keys = keys
+        self.scope = scope
+        self.keys = scope.keys
         self.gaps = gaps
         self.store = store
         self.garbage = garbage
@@ -151,6 +158,7 @@ class Backfiller:
                 ids.append(self.keys.parse_agent_key(str(reply.ok.key_expr))[1])
             except KeyExprError as exc:
                 self.garbage.count(str(reply.ok.key_expr), "bad token key", str(exc))
+        ids = list(dict.fromkeys(ids))  # an object handed over between rooms may hold two tokens a moment
         for object_id in ids:
             self.request(object_id, delay_s=0.0)
         return ids
@@ -189,10 +197,13 @@ class Backfiller:
         self.requests += 1
         selector = f"{self.keys.object_state(object_id)}?since={since};kind=all"
         rows: list[Row] = []
+        elsewhere: list[int] = []
+        """Numbers of messages published in rooms another store keeps."""
         ring_last: int | None = None
         seq_base: int | None = None
         answered = False
         arrival = time.time()
+        keeps = self.scope.keeps
         for reply in session.get(selector, timeout=self.timeout_s):
             if reply.ok is None:
                 error = reply.err.payload.to_bytes() if reply.err is not None else b""
@@ -210,17 +221,23 @@ class Backfiller:
                 continue
             answered = True
             ring_last, seq_base = state.seq, state.seq_base
-            for message in accepted:
+            answered_from = self.keys.room_of(key) or ""
+            for message, room in zip(accepted, _rooms_of(accepted, answered_from), strict=True):
+                if not keeps(room):
+                    elsewhere.append(message.seq)
+                    continue
                 payload = codec.encode(message)
                 if isinstance(message, Pose):
-                    rows.append(pose_row(message, payload, arrival))
+                    rows.append(pose_row(message, payload, arrival, room))
                 else:
-                    rows.append(event_row("object", object_id, message, payload, arrival))
+                    rows.append(event_row("object", object_id, message, payload, arrival, room))
         if not answered:
             return
         with self.gaps.lock:
             for row in rows:
                 self.gaps.see(object_id, row.seq)
+            for seq in elsewhere:
+                self.gaps.see(object_id, seq)
             gaps = self.gaps.get(object_id)
             gaps.fresh = False
             before = [(lo, hi) for lo, hi in gaps.missing]
@@ -291,3 +308,20 @@ class Backfiller:
             else:
                 self.lost += unrecovered
                 log.warning("backfill of %s: %d sequence numbers are no longer in its ring", object_id, unrecovered)
+
+
+def _rooms_of(messages: list[Pose | ObjectEvent], answered_from: str) -> list[str]:
+    """The room of each message of a ring: its own (:func:`~.records.message_room`), else the one of the message
+    before it (an ``object-leaving``'s ``to_room`` for the messages after it; for the first ones: of the first
+    that names one), else the room whose key answered."""
+    rooms: list[str] = []
+    last = ""
+    for message in messages:
+        named = message_room(message)
+        rooms.append(named or last)
+        last = named or last
+        to_room = getattr(message, "to_room", None)
+        if isinstance(to_room, str) and to_room:
+            last = to_room  # the agent speaks under the new room's prefix after it
+    fallback = next((room for room in rooms if room), answered_from)
+    return [room or fallback for room in rooms]

@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from roomsense.agents.runtime.errors import AgentError, DatabaseError, QueryRefused
+from roomsense.agents.runtime.errors import AgentError, DatabaseError, QueryRefused, UsageError
 
 
 class HistoryError(AgentError):
@@ -27,3 +27,7 @@ class TimeSyntaxError(HistoryQueryError):
 
 class StorageError(BackendError):
     """The database cannot take writes right now (full, read-only, I/O error, unreachable); nothing was stored."""
+
+
+class ScopeError(HistoryError, UsageError):
+    """A store asked for rooms it may not keep (another store keeps them); the message says which store does."""

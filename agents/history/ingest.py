@@ -16,8 +16,16 @@ it (then stored) or for a few seconds (then refused: the backfill recovers it fr
 the object's ring when its token comes). The backfill checks the messages of state
 replies with :meth:`HistoryIngest.check_replayed`, against the same sources.
 
-API for the agent: ``HistoryIngest(keys, gaps, store, garbage, on_gap, *, deployment=None)``;
-``token_changed(kind, object_id, alive)`` from the liveliness handler of
+Every row gets the room of the key its sample came under (``<site>/<room>/…``); a sample of a
+room the store does not keep (:class:`~.scope.HistoryScope`) is counted as an unexpected key, except
+the building's own (``<site>/building/context/events``, which ``<site>/*/context/events`` matches: the
+building context's events are not a room's samples, and are left alone).
+An object's token is tracked per room: when an object moves, its token under the new room's
+prefix may appear before or after the old one goes, and the object is spoken for by the same
+source throughout.
+
+API for the agent: ``HistoryIngest(scope, gaps, store, garbage, on_gap, *, deployment=None)``;
+``token_changed(kind, object_id, alive, room)`` from the liveliness handler of
 ``agents/object/*`` and ``agents/terminal/*`` (and for every token a liveliness get
 found); ``check_replayed(object_id, message, replier) -> reason | None`` (a
 ``MessageCheck``); ``validation_stats()`` for ``history/stats``.
@@ -36,14 +44,15 @@ import zenoh
 
 from roomsense.agents.runtime import Bus, GarbageCounter, Item, SampleWorker, decode_object_message
 from roomsense.protocol import codec
+from roomsense.protocol.building import BUILDING_ROOM
 from roomsense.protocol.deployment import Deployment
 from roomsense.protocol.errors import DecodeError, KeyExprError
-from roomsense.protocol.keys import Keys
 from roomsense.protocol.messages import ContextEvent, FloorEvent, ObjectEvent, Pose
 from roomsense.protocol.validation import Admission, Released, SampleRefused
 
 from .gaps import GapTracker
 from .records import EventRow, PoseRow, Row, event_row, pose_row
+from .scope import HistoryScope
 from .store import HistoryStore
 
 log = logging.getLogger(__name__)
@@ -95,7 +104,7 @@ class HistoryIngest:
 
     def __init__(
         self,
-        keys: Keys,
+        scope: HistoryScope,
         gaps: GapTracker,
         store: HistoryStore,
         garbage: GarbageCounter,
@@ -103,13 +112,14 @@ class HistoryIngest:
         *,
         deployment: Deployment | None = None,
     ) -> None:
-        self.keys = keys
+        self.scope = scope
+        self.keys = scope.keys
         self.gaps = gaps
         self.store = store
         self.garbage = garbage
         self._on_gap = on_gap
-        self._object_stream = keys.object_stream
-        self._context_events = keys.context_events()
+        self._site = scope.view.site
+        self._rooms = frozenset(scope.rooms)
         self.worker: SampleWorker | None = None
         self.admission: Admission | None = None if deployment is None else Admission(deployment)
         """What every sample goes through before it is stored (``None``: nothing)."""
@@ -118,7 +128,6 @@ class HistoryIngest:
 
     def declare(self, bus: Bus) -> None:
         """Subscribe to the context and floor events, pull the object streams; one worker handles both."""
-        keys = self.keys
         worker = bus.worker(
             batch_handler=self.handle,
             tick=self.expire,
@@ -126,9 +135,11 @@ class HistoryIngest:
             max_pending=CALLBACK_PENDING,
             name="history-ingest",
         )
-        for key in (keys.context_events(), keys.floor_events("*")):
+        objects, events = self.scope.subscriptions()
+        for key in events:
             bus.subscribe(key, worker.on_sample)
-        bus.pull(f"{keys.prefix}/objects/*/*", worker, capacity=OBJECT_CHANNEL)
+        for key in objects:
+            bus.pull(key, worker, capacity=OBJECT_CHANNEL)
         self.worker = worker
         self.learn_tokens(bus.session)
 
@@ -140,12 +151,13 @@ class HistoryIngest:
             for reply in session.liveliness().get(self.keys.agent(kind, "*"), timeout=timeout_s):
                 if reply.ok is None:
                     continue
+                key = str(reply.ok.key_expr)
                 try:
-                    _, object_id = self.keys.parse_agent_key(str(reply.ok.key_expr))
+                    _, object_id = self.keys.parse_agent_key(key)
                 except KeyExprError as exc:
-                    self.garbage.count(str(reply.ok.key_expr), "bad token key", str(exc))
+                    self.garbage.count(key, "bad token key", str(exc))
                     continue
-                self.token_changed(kind, object_id, True)
+                self.token_changed(kind, object_id, True, self.keys.room_of(key) or "")
 
     # ---------------------------------------------------------------- counters
 
@@ -179,25 +191,32 @@ class HistoryIngest:
         now = time.time()
         rows: list[Row] = []
         append = rows.append
-        object_stream = self._object_stream
+        site, rooms = self._site, self._rooms
         live_pose = admission.live_pose
         admitted_row = self._admitted_row
         count = self.garbage.count
         with self._lock:
             for item in items:
                 key = item.key
-                stream = object_stream(key)
-                if stream is not None and stream[1] == "pose" and item.encoding.startswith(_JSON_POSE):
+                parts = key.split("/")
+                if (
+                    len(parts) == 5
+                    and parts[4] == "pose"
+                    and parts[2] == "objects"
+                    and parts[1] in rooms
+                    and parts[0] == site
+                    and item.encoding.startswith(_JSON_POSE)
+                ):
                     payload = item.payload
                     try:
-                        pose = live_pose(stream[0], payload, LivePose, "json", item.hlc, now, key, item)
+                        pose = live_pose(parts[3], payload, LivePose, "json", item.hlc, now, key, item)
                     except SampleRefused as exc:
                         count(key, exc.reason, str(exc))
                         continue
                     if pose is not None:
-                        append(pose_row(pose, payload, item.arrival))
+                        append(pose_row(pose, payload, item.arrival, parts[1]))
                     continue
-                row = admitted_row(item, now)
+                row = admitted_row(item, now, parts)
                 if row is not None:
                     append(row)
             self._notices()
@@ -211,13 +230,18 @@ class HistoryIngest:
 
     # ---------------------------------------------------------------- tokens and held samples
 
-    def token_changed(self, kind: str, object_id: str, alive: bool) -> None:
-        """``agents/<kind>/<object_id>`` appeared or went; rows held for the object are stored when it appeared."""
+    def token_changed(self, kind: str, object_id: str, alive: bool, room: str = "") -> None:
+        """``<site>/<room>/agents/<kind>/<object_id>`` appeared or went; rows held for the object are stored when it
+        appeared.
+
+        Each room's token counts on its own: an object that moves holds one under its new room before or after
+        the old one goes, and stays spoken for by its source while either lives.
+        """
         admission = self.admission
         if admission is None:
             return
         with self._lock:
-            released = admission.token(kind, object_id, alive, time.time())
+            released = admission.token(f"{kind} in {room}" if room else kind, object_id, alive, time.time())
         self._release(released)
 
     def _release(self, released: Released) -> None:
@@ -229,7 +253,8 @@ class HistoryIngest:
                 rows.append(held)
             else:  # a pose, held with its sample
                 fmt = codec.format_of(held.encoding)
-                rows.append(pose_row(message, _json(held.payload, message, fmt), held.arrival))
+                room = held.key.split("/")[1]
+                rows.append(pose_row(message, _json(held.payload, message, fmt), held.arrival, room))
         if rows:
             self._store(rows)
 
@@ -294,76 +319,86 @@ class HistoryIngest:
                     opened.append(object_id)
         return list(dict.fromkeys(opened))
 
-    def _admitted_row(self, item: Item, now: float) -> Row | None:
-        """The row of one sample that counts now, or ``None`` (refused and counted, or held); the caller locks."""
+    def _admitted_row(self, item: Item, now: float, parts: list[str]) -> Row | None:
+        """The row of one sample that counts now, or ``None`` (refused and counted, or held); the caller locks.
+
+        ``parts`` are the chunks of the sample's key.
+        """
         admission = self.admission
         assert admission is not None
         key = item.key
         decode = admission.validator.decode
         fmt = codec.format_of(item.encoding)
-        stream = self._object_stream(key)
+        route = self._route(key, parts)
+        if route is None:
+            return None
+        room, family, name = route
         try:
-            if stream is not None:
-                object_id, name = stream
-                if name == "pose":  # not JSON (the JSON ones are admitted in handle)
+            if family == "objects":
+                object_id = name
+                if parts[4] == "pose":  # not JSON (the JSON ones are admitted in handle)
                     payload, arrival = item.payload, item.arrival
                     pose = admission.live_pose(object_id, payload, LivePose, fmt, item.hlc, now, key=key, item=item)
-                    return None if pose is None else pose_row(pose, _json(payload, pose, fmt), arrival)
-                if name == "events":
-                    event = decode(item.payload, ObjectEvent, fmt, object_id=object_id, noun="event")
-                    row = event_row("object", object_id, event, _json(item.payload, event, fmt), item.arrival)
-                    return row if admission.event(object_id, event, item.hlc, now, key=key, item=row) else None
-            elif key == self._context_events:
+                    return None if pose is None else pose_row(pose, _json(payload, pose, fmt), arrival, room)
+                event = decode(item.payload, ObjectEvent, fmt, object_id=object_id, noun="event")
+                row = event_row("object", object_id, event, _json(item.payload, event, fmt), item.arrival, room)
+                return row if admission.event(object_id, event, item.hlc, now, key=key, item=row) else None
+            if family == "context":
                 event = decode(item.payload, ContextEvent, fmt)
                 admission.stream_event(event, item.hlc, now)
-                return event_row("context", "context", event, _json(item.payload, event, fmt), item.arrival)
-            else:
-                floor_id = self._floor_of(key)
-                if floor_id is not None:
-                    event = decode(item.payload, FloorEvent, fmt)
-                    admission.stream_event(event, item.hlc, now)
-                    return event_row("floor", floor_id, event, _json(item.payload, event, fmt), item.arrival)
+                return event_row("context", "context", event, _json(item.payload, event, fmt), item.arrival, room)
+            event = decode(item.payload, FloorEvent, fmt)
+            admission.stream_event(event, item.hlc, now)
+            return event_row("floor", name, event, _json(item.payload, event, fmt), item.arrival, room)
         except SampleRefused as exc:
             self.garbage.count(key, exc.reason, str(exc))
             return None
-        self.garbage.count(key, "unexpected key")
-        return None
 
     def row(self, item: Item) -> Row | None:
         """The row of one sample without validation, or ``None`` (counted as garbage) when it cannot be decoded."""
         key = item.key
         fmt = codec.format_of(item.encoding)
-        stream = self._object_stream(key)
+        parts = key.split("/")
+        route = self._route(key, parts)
+        if route is None:
+            return None
+        room, family, name = route
         try:
-            if stream is not None:
-                object_id, name = stream
-                if name == "pose":  # the bulk, first
-                    pose = decode_object_message(item.payload, LivePose, fmt, object_id, "pose")
-                    return pose_row(pose, _json(item.payload, pose, fmt), item.arrival)
-                if name == "events":
-                    event = decode_object_message(item.payload, ObjectEvent, fmt, object_id, "event")
-                    return event_row("object", object_id, event, _json(item.payload, event, fmt), item.arrival)
-            elif key == self._context_events:
+            if family == "objects":
+                if parts[4] == "pose":  # the bulk, first
+                    pose = decode_object_message(item.payload, LivePose, fmt, name, "pose")
+                    return pose_row(pose, _json(item.payload, pose, fmt), item.arrival, room)
+                event = decode_object_message(item.payload, ObjectEvent, fmt, name, "event")
+                return event_row("object", name, event, _json(item.payload, event, fmt), item.arrival, room)
+            if family == "context":
                 event = codec.decode(item.payload, ContextEvent, fmt)
-                return event_row("context", "context", event, _json(item.payload, event, fmt), item.arrival)
-            else:
-                floor_id = self._floor_of(key)
-                if floor_id is not None:
-                    event = codec.decode(item.payload, FloorEvent, fmt)
-                    return event_row("floor", floor_id, event, _json(item.payload, event, fmt), item.arrival)
+                return event_row("context", "context", event, _json(item.payload, event, fmt), item.arrival, room)
+            event = codec.decode(item.payload, FloorEvent, fmt)
+            return event_row("floor", name, event, _json(item.payload, event, fmt), item.arrival, room)
         except DecodeError as exc:
             self.garbage.count(key, "undecodable payload", str(exc))
             return None
+
+    def _route(self, key: str, parts: list[str]) -> tuple[str, str, str] | None:
+        """``(room, family, id)`` of a key the store takes: ``objects`` (an object's ``pose`` or ``events``),
+        ``context`` (``context/events``) or ``floor`` (``floor/<id>/events``); else ``None``, counted."""
+        if len(parts) < 4 or parts[0] != self._site or not parts[1]:
+            self.garbage.count(key, "unexpected key")
+            return None
+        room = parts[1]
+        if room not in self._rooms:
+            if room != BUILDING_ROOM:  # the building's own events (its context's) are not a room's samples
+                self.garbage.count(key, "unexpected key", f"room {room!r} is not one this store keeps")
+            return None
+        family = parts[2]
+        if len(parts) == 5 and family == "objects" and parts[3] and parts[4] in ("pose", "events"):
+            return room, family, parts[3]
+        if len(parts) == 4 and family == "context" and parts[3] == "events":
+            return room, family, "context"
+        if len(parts) == 5 and family == "floor" and parts[3] and parts[4] == "events":
+            return room, family, parts[3]
         self.garbage.count(key, "unexpected key")
         return None
-
-    def _floor_of(self, key: str) -> str | None:
-        """The floor id of ``<prefix>/floor/<id>/events``, else ``None``."""
-        try:
-            parts = self.keys.relative(key)
-        except KeyExprError:
-            return None
-        return parts[1] if len(parts) == 3 and parts[0] == "floor" and parts[2] == "events" else None
 
 
 def _json(payload: bytes, message: Any, fmt: str) -> bytes:

@@ -2,10 +2,13 @@
 
 Streams: ``object`` (an object's or terminal's poses and events, one sequence
 counter per object), ``context`` (the context agent's events), ``floor``
-(floor events, source = the floor id). A row is unique on
-``(stream, source, object, seq)``; poses on ``(object, seq)``. ``ref`` is
-what an event is about besides its object: the zone, the other object, the
-facing target, the floor tile or the reader.
+(floor events, source = the floor id). Every row knows its ``room``: the room
+chunk of the key it was published under (``""`` for rows stored before rooms
+were recorded). An object's rows are unique on ``(object, seq)`` whichever room
+they came from (its numbering runs on across rooms); context and floor events on
+``(stream, room, source, object, seq)`` (each room's context agent and floors
+count on their own). ``ref`` is what an event is about besides its object: the
+zone, the other object, the facing target, the floor tile or the reader.
 
 :func:`row_problem` says why a row cannot be stored (the same rule for every
 backend): the store sets such a row aside in its quarantine instead of letting
@@ -44,6 +47,7 @@ class PoseRow(NamedTuple):
     sigma_xy: float
     estimator: str
     payload: bytes
+    room: str = ""
 
 
 class EventRow(NamedTuple):
@@ -56,6 +60,7 @@ class EventRow(NamedTuple):
     t_arr: float
     ref: str | None
     payload: bytes
+    room: str = ""
 
 
 Row = PoseRow | EventRow
@@ -64,10 +69,10 @@ Row = PoseRow | EventRow
 _new_tuple = tuple.__new__
 
 
-def pose_row(pose: Pose | Any, payload: bytes, arrival: float) -> PoseRow:
+def pose_row(pose: Pose | Any, payload: bytes, arrival: float, room: str = "") -> PoseRow:
     """The row of a pose (a :class:`Pose` or a struct with its fields), made without ``PoseRow``'s slow ``__new__``."""
     p = pose
-    values = (p.object, p.seq, p.time, arrival, p.x, p.y, p.heading, p.sigma_xy, p.estimator, payload)
+    values = (p.object, p.seq, p.time, arrival, p.x, p.y, p.heading, p.sigma_xy, p.estimator, payload, room)
     return _new_tuple(PoseRow, values)
 
 
@@ -85,9 +90,19 @@ def event_ref(event: Any) -> str | None:
     return None
 
 
-def event_row(stream: str, source: str, event: Any, payload: bytes, arrival: float) -> EventRow:
+def event_row(stream: str, source: str, event: Any, payload: bytes, arrival: float, room: str = "") -> EventRow:
     kind = event.__struct_config__.tag
-    return EventRow(stream, source, event.object, event.seq, kind, event.time, arrival, event_ref(event), payload)
+    return EventRow(stream, source, event.object, event.seq, kind, event.time, arrival, event_ref(event), payload, room)
+
+
+def message_room(message: Any) -> str:
+    """The room a pose or an event names itself: a pose's ``room``, or that of the pose an event carries ("")."""
+    room = getattr(message, "room", None)
+    if isinstance(room, str):
+        return room
+    inner = getattr(message, "pose", None) or getattr(message, "last", None)
+    room = getattr(inner, "room", "")
+    return room if isinstance(room, str) else ""
 
 
 INT64_MIN = -(2**63)
@@ -105,7 +120,7 @@ def screen(rows: Sequence[object]) -> tuple[list[Row], list[tuple[object, str]]]
     batch: Sequence[Any] = rows
     for row in batch:
         if type(row) is PoseRow:
-            object_id, seq, t_obs, t_arr, x, y, heading, sigma_xy, estimator, payload = row
+            object_id, seq, t_obs, t_arr, x, y, heading, sigma_xy, estimator, payload, room = row
             # Stricter than row_problem: floats only (a NaN or an infinity makes the sum's product with 0 NaN).
             if (
                 type(seq) is int
@@ -123,8 +138,11 @@ def screen(rows: Sequence[object]) -> tuple[list[Row], list[tuple[object, str]]]
                 and object_id
                 and object_id.isascii()
                 and estimator.isascii()
+                and type(room) is str
+                and room.isascii()
                 and "\x00" not in object_id
                 and "\x00" not in estimator
+                and "\x00" not in room
             ):
                 continue
         flagged.append(row)
@@ -148,13 +166,13 @@ def row_problem(row: object) -> str | None:
     if kind is PoseRow:
         return _pose_problem(cast(PoseRow, row))
     if kind is EventRow:
-        stream, source, object_id, seq, event_kind, t_obs, t_arr, ref, payload = cast(EventRow, row)
+        stream, source, object_id, seq, event_kind, t_obs, t_arr, ref, payload, room = cast(EventRow, row)
         problem = _int_problem("seq", seq) or _number_problem("t_obs", t_obs) or _number_problem("t_arr", t_arr)
         for name, value in (("stream", stream), ("source", source), ("object", object_id), ("kind", event_kind)):
             problem = problem or _text_problem(name, value, empty=False)
         if ref is not None:
             problem = problem or _text_problem("ref", ref)
-        return problem or _payload_problem(payload)
+        return problem or _text_problem("room", room) or _payload_problem(payload)
     return f"not a history row: {kind.__name__}"
 
 
@@ -168,13 +186,13 @@ def _encodes(text: str) -> bool:
 
 def _pose_problem(row: PoseRow) -> str | None:
     """The slow path of :func:`row_problem`: which field is wrong (integers for floats and non-ASCII text pass)."""
-    object_id, seq, t_obs, t_arr, x, y, heading, sigma_xy, estimator, payload = row
+    object_id, seq, t_obs, t_arr, x, y, heading, sigma_xy, estimator, payload, room = row
     problem = _int_problem("seq", seq) or _text_problem("object", object_id, empty=False)
     for name, value in (("t_obs", t_obs), ("t_arr", t_arr), ("x", x), ("y", y), ("sigma_xy", sigma_xy)):
         problem = problem or _number_problem(name, value)
     if heading is not None:
         problem = problem or _number_problem("heading", heading)
-    return problem or _text_problem("estimator", estimator) or _payload_problem(payload)
+    return problem or _text_problem("estimator", estimator) or _text_problem("room", room) or _payload_problem(payload)
 
 
 def _int_problem(name: str, value: object) -> str | None:

@@ -15,6 +15,12 @@ continues above where the previous run stopped as long as it published fewer
 than 1,000 messages per second, and a jump tells a consumer that the agent
 restarted.
 
+Rooms: in a building, a pose on a carpet of another room (:attr:`Pose.room`) hands the object
+over (:mod:`.handover`): the agent says ``ObjectLeaving`` in the room it leaves, waits (briefly)
+for that room's context to let it go, moves its publishers, state queryable and liveliness token
+under the new room's prefix, says ``ObjectEntering`` there and publishes the pose. Its sequence
+numbers run on; its ring keeps what it published in both rooms.
+
 Poses are published when they differ from the last published one (more than
 ``pose_epsilon_cm`` / ``pose_epsilon_deg``, or another set of readers), and
 otherwise once every ``keepalive_s`` as a keep-alive, so a consumer sees every
@@ -36,12 +42,15 @@ import zenoh
 from roomsense.agents.runtime import Agent, Bus, Request, put_message, reply_json
 from roomsense.protocol import codec
 from roomsense.protocol.deployment import Deployment, ObjectAgentConfig, ObjectConfig
-from roomsense.protocol.messages import Pose, ReaderDown, ReaderUp, Scan
+from roomsense.protocol.keys import Keys
+from roomsense.protocol.messages import ObjectEntering, ObjectLeaving, Pose, ReaderDown, ReaderUp, Scan
 
 from .detector import EventDetector, turn_between
 from .errors import ObjectAgentError, StateQueryRefused
+from .handover import await_release, holders_of
 from .pool import ReaderChange, ReaderPool
 from .ring import StateRing
+from .twins import TwinWatch
 
 log = logging.getLogger(__name__)
 
@@ -84,6 +93,8 @@ class ObjectAgent(Agent):
         seq_base: int | None = None,
         liveliness: bool = True,
         queryable: bool = True,
+        handover_wait_s: float = 1.0,
+        twin_check_s: float | None = 5.0,
     ) -> None:
         super().__init__(deployment, obj.id)
         settings = deployment.agent if settings is None else settings
@@ -102,6 +113,16 @@ class ObjectAgent(Agent):
         self.fmt = cast(codec.Format, fmt)
         self.liveliness = liveliness
         self.queryable = queryable
+        self.handover_wait_s = handover_wait_s
+        """How long a handover waits for the left room's context to let the object go."""
+        self.room = deployment.room
+        """The room the agent speaks in now (its keys' prefix is ``<site>/<room>``)."""
+        self.handovers = 0
+        self.twin_check_s = twin_check_s
+        """How often :meth:`run` looks for another live agent with this id (:mod:`.twins`); ``None``: never."""
+        self.twins: TwinWatch | None = None
+        self._token_wanted = liveliness
+        self._queryable: zenoh.Queryable | None = None
         self.detector = EventDetector(
             moved_cm=settings.moved_cm,
             moved_deg=settings.moved_deg,
@@ -110,6 +131,8 @@ class ObjectAgent(Agent):
         )
         self.ring = StateRing(obj.ring_size or settings.ring_size)
         self._seq = seq_base_now() if seq_base is None else seq_base
+        self.seq_base = self._seq
+        """This run's messages are numbered from ``seq_base + 1``."""
         self._scan_seq = 0
         self._last_published: Pose | None = None
         self._last_published_at = 0.0
@@ -128,9 +151,14 @@ class ObjectAgent(Agent):
 
     def start(self, session: zenoh.Session, *, token: bool | None = None, stop: threading.Event | None = None) -> Self:
         """Declare on ``session``; the liveliness token unless the agent was made with ``liveliness=False``."""
-        return super().start(session, token=self.liveliness if token is None else token, stop=stop)
+        self._token_wanted = self.liveliness if token is None else token
+        return super().start(session, token=self._token_wanted, stop=stop)
 
     def declare(self, bus: Bus) -> None:
+        self._declare_streams(bus)
+
+    def _declare_streams(self, bus: Bus) -> None:
+        """The room's publishers and state queryable, under the agent's current prefix."""
         block = zenoh.CongestionControl.BLOCK
         self._pose_publisher = bus.publisher(
             self.keys.object_pose(self.object_id), congestion_control=block, express=True
@@ -138,24 +166,66 @@ class ObjectAgent(Agent):
         self._event_publisher = bus.publisher(
             self.keys.object_events(self.object_id), congestion_control=block, express=True
         )
+        self._state_key = self.keys.object_state(self.object_id)
         if self.queryable:
             # A ring snapshot is cheap and every object has a queryable: answered on Zenoh's thread, no worker each.
-            bus.serve(self._state_key, self._answer_state, inline=True)
+            self._queryable = bus.serve(self._state_key, self._answer_state, inline=True)
 
     def run(self, stop: threading.Event) -> None:
-        """With readers: scan them at ``scan_hz`` until ``stop``; without, wait (scans come from :meth:`process`)."""
+        """With readers: scan them at ``scan_hz`` until ``stop``; without, wait (scans come from :meth:`process`).
+
+        Meanwhile another live agent with this id is looked for (:mod:`.twins`); when this one is the one
+        to give way, the loop ends with an :class:`~.errors.ObjectAgentError` saying why.
+        """
+        if self.twin_check_s is not None and self._token_wanted and self.queryable:
+            self.twins = TwinWatch(self.object_id, self.session, self._twin_probe, lambda: self.seq_base)
+            name = f"twins-{self.object_id}"
+            threading.Thread(target=self._watch_twins, args=(stop,), name=name, daemon=True).start()
         if self.readers is None:
-            stop.wait()
+            while not stop.wait(0.1):
+                self._check_twins()
             return
         period = 1.0 / self.settings.scan_hz
         next_at = time.monotonic()
         while not stop.is_set():
+            self._check_twins()
             self.scan_once(self.readers, period * SCAN_BUDGET)
             next_at += period
             delay = next_at - time.monotonic()
             if delay < -period:
                 next_at = time.monotonic()
             elif delay > 0 and stop.wait(delay):
+                return
+
+    def _twin_probe(self) -> tuple[str, str]:
+        """The room the agent speaks in, and where its twins would answer: in a building, any room of the site."""
+        if any(carpet.room for carpet in self.deployment.carpets):
+            return self.keys.prefix, Keys.site_wide(self.keys.prefix.split("/", 1)[0]).object_state(self.object_id)
+        return self.keys.prefix, self._state_key
+
+    def _check_twins(self) -> None:
+        verdict = None if self.twins is None else self.twins.verdict
+        if verdict is not None:
+            raise ObjectAgentError(verdict)
+
+    def _watch_twins(self, stop: threading.Event) -> None:
+        """Look soon after the start (two agents started at once), then every ``twin_check_s``."""
+        interval = self.twin_check_s or 5.0
+        if stop.wait(min(0.5, interval)):
+            return
+        watch = self.twins
+        while watch is not None:
+            try:
+                if watch.check() is not None:
+                    return
+            except Exception as exc:  # the session is closing
+                log.debug("%s: twin check: %s", self.object_id, exc)
+                return
+            deadline = time.monotonic() + interval
+            while not watch.wake.wait(0.2) and time.monotonic() < deadline and not stop.is_set():
+                pass
+            watch.wake.clear()
+            if stop.is_set():
                 return
 
     def stop(self) -> None:
@@ -248,6 +318,12 @@ class ObjectAgent(Agent):
             now = time.monotonic()
             if pose is not None:
                 pose = msgspec.structs.replace(pose, object=self.object_id, seq=0, time=scan.time, hlc=str(timestamp))
+                if pose.room and pose.room != self.room:
+                    timestamp, said = self._hand_over(pose.room)
+                    published.extend(said)
+                    unix = timestamp.get_time_as_ntp64().as_secs_f64()
+                    pose = msgspec.structs.replace(pose, time=unix, hlc=str(timestamp))
+                    now = time.monotonic()
                 if self._pose_changed(pose, now):
                     pose = msgspec.structs.replace(pose, seq=self._next_seq())
                     put_message(self._publisher(self._pose_publisher), "", pose, fmt=self.fmt, timestamp=timestamp)
@@ -286,6 +362,62 @@ class ObjectAgent(Agent):
                 )
             return None
 
+    # ------------------------------------------------------------ rooms
+
+    def _hand_over(self, to_room: str) -> tuple[zenoh.Timestamp, list[Any]]:
+        """Leave the current room for ``to_room``; returns a fresh stamp for the first pose there and what it said.
+
+        The order keeps every context's view of the object in one room at a time: ``ObjectLeaving`` in
+        the old room, the old room's context lets the object go (waited for up to ``handover_wait_s``
+        when the room has one), the old token and declarations go, the new ones come (token before
+        anything is said, so the new room's context knows whose samples follow), ``ObjectEntering``.
+        """
+        bus = self.bus
+        session = bus.session
+        from_room, old = self.room, self.keys
+        started = time.monotonic()
+        said: list[Any] = []
+        leave = lambda: said.append(self._publish_event(ObjectLeaving, to_room=to_room))  # noqa: E731
+        released = await_release(session, old, self.object_id, leave, self.handover_wait_s)
+        bus.undeclare_token()
+        for entity in (self._queryable, self._pose_publisher, self._event_publisher):
+            if entity is not None:
+                try:
+                    entity.undeclare()
+                except Exception as exc:  # gone with its session already
+                    log.debug("%s: undeclare at handover: %s", self.object_id, exc)
+        new = Keys.of(old.prefix.split("/", 1)[0], to_room)
+        self.keys = bus.keys = new
+        self.room = to_room
+        self._last_published = None
+        self._declare_streams(bus)
+        if self._token_wanted:
+            others = holders_of(session, self.token_key)
+            if others:
+                log.error(
+                    "%s: %s is held already by %s: a second agent with the id %r is live in room %r; this agent"
+                    " speaks there too and that room's context refuses one of them (stop the other one, or give"
+                    " it another id)",
+                    self.object_id,
+                    self.token_key,
+                    ", ".join(others),
+                    self.object_id,
+                    to_room,
+                )
+            bus.declare_token(self.token_key)
+        said.append(self._publish_event(ObjectEntering, from_room=from_room))
+        self.handovers += 1
+        log.info(
+            "%s: handed over from %s to %s in %.1f ms (%s); publishing under %s",
+            self.object_id,
+            from_room,
+            to_room,
+            (time.monotonic() - started) * 1000,
+            released,
+            new.prefix,
+        )
+        return bus.stamp()[2], said
+
     # ------------------------------------------------------------ state queryable
 
     def state(self, params: dict[str, str]) -> dict[str, Any]:
@@ -307,12 +439,12 @@ class ObjectAgent(Agent):
             raise StateQueryRefused(f"parameter kind={kind!r} must be 'events' or 'all'")
         snapshot = self.ring.snapshot(since, events_only=kind == "events")
         # Where this run's numbering began: a consumer tells the restart's jump from lost messages by it.
-        first = self.ring.first_seq
-        seq_base = self.last_seq if first is None else first - 1
-        return {"object": self.object_id, **snapshot, "seq_base": seq_base}
+        return {"object": self.object_id, **snapshot, "seq_base": self.seq_base, "room": self.room}
 
     def _answer_state(self, request: Request) -> None:
         # Replies name the object's own key, also to ``objects/*/state``: the asker learns whose state it is.
+        if self.twins is not None and "twin" in request.params:
+            self.twins.heard(request.params)
         try:
             body = self.state(request.params)
         except StateQueryRefused as exc:

@@ -60,5 +60,12 @@ def event_reporter(deployment: Deployment, target: str, object_id: str) -> Event
     """A reporter telling ``object_id``'s events to ``HOST:PORT`` with the room's KQML secret; ``None`` without one."""
     if not target:
         return None
-    teller = KqmlTeller(target, object_id, secret=kqml_secret(deployment), what="--kqml-report")
+    teller = KqmlTeller(
+        target,
+        object_id,
+        secret=kqml_secret(deployment),
+        what="--kqml-report",
+        deployment=deployment,
+        agent=("object", object_id),
+    )
     return EventReporter(teller)

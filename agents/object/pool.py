@@ -105,8 +105,13 @@ class _Slot:
         self.pool.report(ReaderChange(self.reader_id, False, reason))
 
     def _reopen_with_backoff(self) -> None:
+        """Reopen until it works; a reader that stays down is said again every ``pool.report_every_s`` (and when
+        its reason changes), so a device that never comes is never silent."""
         pool = self.pool
         delay = pool.reopen_min_s
+        since = time.monotonic()
+        said_at, said_reason = since, ""
+        tries = 0
         while not pool.stopping.is_set():
             if pool.stopping.wait(delay):
                 return
@@ -114,8 +119,22 @@ class _Slot:
                 self.driver.reopen()
             except Exception as exc:
                 self.reopens += 1
-                log.debug("reader %s reopen failed (%s); next try in %.2fs", self.reader_id, exc, delay)
+                tries += 1
                 delay = min(delay * 2.0, pool.reopen_max_s)
+                reason, now = f"{type(exc).__name__}: {exc}", time.monotonic()
+                if (reason != said_reason and said_reason) or now - said_at >= pool.report_every_s:
+                    log.warning(
+                        "reader %s still cannot be opened after %d tries in %.0f s (%s); trying again every %.1f s",
+                        self.reader_id,
+                        tries,
+                        now - since,
+                        reason,
+                        delay,
+                    )
+                    said_at = now
+                else:
+                    log.debug("reader %s reopen failed (%s); next try in %.2fs", self.reader_id, exc, delay)
+                said_reason = reason
                 continue
             self.up = True
             log.warning("reader %s back up", self.reader_id)
@@ -133,6 +152,7 @@ class ReaderPool:
         reopen_min_s: float = 0.1,
         reopen_max_s: float = 5.0,
         timeouts_down: int = 3,
+        report_every_s: float = 30.0,
         down: Mapping[str, str] | None = None,
         specs: Mapping[str, str] | None = None,
         scope: DeviceScope | None = None,
@@ -149,6 +169,8 @@ class ReaderPool:
         """The readers that could not be opened at the start (id → reason)."""
         self.scope = scope
         self.timeouts_down = timeouts_down
+        self.report_every_s = report_every_s
+        """How often a reader that stays down is said again while it is retried."""
         self.reopen_min_s = reopen_min_s
         self.reopen_max_s = max(reopen_max_s, reopen_min_s)
         self.stopping = threading.Event()

@@ -17,14 +17,17 @@ module                 what
 :mod:`.devices`        the device grammar and registry, the reader driver base, serial transports
 :mod:`.launcher`       supervised child processes for ``roomsense up``
 :mod:`.lifetime`       signals and stop events
+:mod:`.identity`       who this process is in the secure profile, and its credentials
+:mod:`.credentials`    making a secure deployment's CA, certificates and passwords
 :mod:`.errors`         the package's exception hierarchy
 =====================  =====================================================================
 
-Wings (``object``, ``context``, ``history``, ``floor``, ``location``, ``readers``, ``sim``) import this
-package, :mod:`roomsense.protocol` and (the context wing) :mod:`roomsense.kqml`; never each other.
+Wings (``object``, ``context``, ``history``, ``floor``, ``location``, ``building``, ``web``, ``recording``,
+``readers``, ``sim``) import this package, :mod:`roomsense.protocol` and (the context and building wings)
+:mod:`roomsense.kqml`; never each other.
 """
 
-from .agent import Agent, Bus, Request, run_agents, say
+from .agent import Agent, Bus, Replies, Request, run_agents, say
 from .batch import BatchWriter
 from .deployment import load_deployment, read_tag_map
 from .endpoints import parse_host_port, read_secret
@@ -65,6 +68,7 @@ __all__ = [
     "Item",
     "LauncherError",
     "QueryRefused",
+    "Replies",
     "Request",
     "SampleWorker",
     "SessionError",

@@ -6,7 +6,8 @@ what it holds at the end (:meth:`Agent.stop`). Everything else is the
 runtime's, once for every agent:
 
 1. :func:`run_agents` opens the session from the deployment's ``[zenoh]``
-   (command-line overrides win) and installs the SIGINT/SIGTERM handlers;
+   (command-line overrides win; in the secure profile one session per agent, each
+   as the agent's own identity) and installs the SIGINT/SIGTERM handlers;
 2. :meth:`Agent.start` calls ``declare(bus)``, then declares the liveliness
    token ``<prefix>/agents/<kind>/<id>``: when others see the token, what the
    agent serves is already there;
@@ -27,6 +28,7 @@ Zenoh's own thread (queries and samples go through
 
 from __future__ import annotations
 
+import contextlib
 import logging
 import threading
 import time
@@ -43,6 +45,7 @@ from roomsense.protocol.errors import ProtocolError
 from roomsense.protocol.keys import Keys
 
 from .errors import AgentError, QueryRefused, StoppedWaiting
+from .identity import own_identity, secure_profile
 from .lifetime import stop_on_signals
 from .session import open_session, put_message, query_params, reply_error, reply_json, stamp
 from .worker import SampleWorker
@@ -69,6 +72,11 @@ class Request:
         if not self.key.startswith(head):
             raise QueryRefused(f"key {self.key!r} is not under prefix {self.prefix!r}")
         return self.key[len(head) :].split("/")
+
+
+class Replies(list[tuple[str, Any]]):
+    """Several replies to one query, ``(key, value)`` each: a wildcard asked of a queryable that answers key by key
+    gets one reply per concrete key it matches, as a Zenoh storage answers (each key under the asked one)."""
 
 
 Answer = Callable[[Request], Any]
@@ -121,10 +129,10 @@ class Bus:
     def serve(self, key: str, answer: Answer, *, inline: bool = False, name: str = "") -> zenoh.Queryable:
         """A queryable on ``key`` answered by ``answer(request)``, on a worker thread (``inline``: on Zenoh's).
 
-        The answer's value is the reply (JSON; ``bytes`` are sent as they are), or ``None`` when it
-        replied itself. A :class:`~.errors.QueryRefused` or a protocol error becomes an error reply with
-        its message; anything else is logged and answered as an internal error. The query is always
-        finalized.
+        The answer's value is the reply (JSON; ``bytes`` are sent as they are), :class:`Replies` for one
+        reply per key, or ``None`` when it replied itself. A :class:`~.errors.QueryRefused` or a protocol
+        error becomes an error reply with its message; anything else is logged and answered as an internal
+        error. The query is always finalized.
         """
         prefix = self.keys.prefix
 
@@ -132,7 +140,10 @@ class Bus:
             key_asked = str(query.key_expr)
             try:
                 value = answer(Request(key_asked, query_params(query), query, prefix))
-                if value is not None:
+                if isinstance(value, Replies):
+                    for key, each in value:
+                        reply_json(query, key, each)
+                elif value is not None:
                     reply_json(query, key_asked, value)
             except (QueryRefused, ProtocolError) as exc:
                 reply_error(query, str(exc))
@@ -353,6 +364,9 @@ def run_agents(
 ) -> None:
     """Run agents of one deployment in this process on one session until a signal, ``duration_s`` or their end.
 
+    In the secure profile every agent gets a session of its own, as its own identity (unless ``overrides``
+    name one ``as_agent`` for all).
+
     Each agent's :meth:`Agent.run` gets a thread of its own; the main thread waits for
     SIGINT/SIGTERM. When every loop has returned, or one raised, the others are stopped
     too; agents are closed in the reverse order of their start, then the session. The
@@ -379,9 +393,22 @@ def run_agents(
     deployment = agents[0].deployment
     overrides = dict(overrides or {})
     try:
-        with stop_on_signals(stop), open_session(deployment, announce=announce, stop=stop, **overrides) as session:
-            announce(where(deployment, session, overrides.get("connect") or deployment.zenoh.connect))
-            _run_on(session, agents, stop, loop, duration_s, announce)
+        with stop_on_signals(stop), contextlib.ExitStack() as sessions:
+            placed: list[tuple[zenoh.Session, Agent]] = []
+            opened: dict[str, zenoh.Session] = {}
+            for agent in agents:
+                # one session per identity: in the secure profile each agent speaks as itself (the open one: one)
+                identity = _identity_of(agent, overrides)
+                if identity not in opened:
+                    given = {"as_agent": (agent.kind, agent.agent_id), **overrides}
+                    session = sessions.enter_context(
+                        open_session(agent.deployment, announce=announce, stop=stop, **given)
+                    )
+                    said = where(agent.deployment, session, overrides.get("connect") or deployment.zenoh.connect)
+                    announce(f"{said}, as {identity}" if identity else said)
+                    opened[identity] = session
+                placed.append((opened[identity], agent))
+            _run_on(placed, stop, loop, duration_s, announce)
     except StoppedWaiting as exc:  # a signal during a wait for the router or for a token: a wish, not a failure
         announce(str(exc))
         return
@@ -389,19 +416,25 @@ def run_agents(
         raise failures[0]
 
 
+def _identity_of(agent: Agent, overrides: Mapping[str, Any]) -> str:
+    """The identity ``agent``'s session takes: its own in the secure profile, one for all in an open one."""
+    if "as_agent" in overrides or secure_profile(agent.deployment) is None:
+        return ""
+    return own_identity(agent.deployment, (agent.kind, agent.agent_id))
+
+
 def _run_on(
-    session: zenoh.Session,
-    agents: list[Agent],
+    placed: list[tuple[zenoh.Session, Agent]],
     stop: threading.Event,
     loop: Callable[[Agent], None],
     duration_s: float | None,
     announce: Callable[[str], None],
 ) -> None:
-    """Start the agents on ``session``, run each loop in a thread until ``stop``, then close them in reverse."""
+    """Start each agent on its session, run each loop in a thread until ``stop``, then close them in reverse."""
     started: list[Agent] = []
     threads: list[threading.Thread] = []
     try:
-        for agent in agents:
+        for session, agent in placed:
             agent.start(session, stop=stop)
             started.append(agent)
             announce(agent.describe())
@@ -426,4 +459,4 @@ def _run_on(
                 log.exception("closing %s agent %s failed", agent.kind, agent.agent_id)
 
 
-__all__ = ["Agent", "Answer", "Bus", "Request", "run_agents", "say"]
+__all__ = ["Agent", "Answer", "Bus", "Replies", "Request", "run_agents", "say"]

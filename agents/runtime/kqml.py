@@ -5,11 +5,17 @@ server outside asyncio programs; :func:`serve_kqml` starts it with a
 deployment's ``[kqml]`` settings and turns a failure into an error that names
 the address and the remedy. :class:`KqmlTeller` tells facts to a facilitator at
 ``HOST:PORT`` without ever blocking its caller.
+
+In the secure profile (:mod:`.identity`) the facilitator speaks TLS with its room's certificate
+(``kqml.<room>``) and takes per-agent credentials (every identity's own password, ``users.txt``)
+instead of the room's shared secret; :func:`kqml_client_options` gives a client (an agent by its kind
+and id, or an app) its TLS context, user and password.
 """
 
 from __future__ import annotations
 
 import errno
+from collections.abc import Mapping
 from typing import Any
 
 from roomsense.kqml.errors import KqmlError
@@ -20,6 +26,7 @@ from roomsense.protocol.deployment import Deployment
 
 from .endpoints import parse_host_port, read_secret
 from .errors import AgentError
+from .identity import Agent, kqml_client_context, kqml_name, kqml_server_context, own_identity, secure_profile
 
 
 def kqml_secret(deployment: Deployment) -> str | None:
@@ -35,10 +42,16 @@ def serve_kqml(
     settings = deployment.kqml
     host = settings.host if host is None else host
     port = settings.port if port is None else port
+    security: dict[str, Any] = {"secret": kqml_secret(deployment)}
+    profile = secure_profile(deployment)
+    if profile is not None:
+        security = {
+            "secret": None,
+            "credentials": profile.users(),
+            "ssl": kqml_server_context(profile, kqml_name(deployment)),
+        }
     try:
-        server = KqmlServerThread(
-            provider, host=host, port=port, secret=kqml_secret(deployment), idle_timeout=settings.idle_timeout_s
-        )
+        server = KqmlServerThread(provider, host=host, port=port, idle_timeout=settings.idle_timeout_s, **security)
         return server.start()
     except OSError as exc:
         remedy = (
@@ -51,12 +64,46 @@ def serve_kqml(
         raise AgentError(f"cannot serve KQML on {host}:{port}: {exc}") from None
 
 
-class KqmlTeller:
-    """Tells facts to the KQML agent at ``HOST:PORT`` as ``sender``, from a thread of its own (see ``KqmlReporter``)."""
+def kqml_client_options(deployment: Deployment, agent: Agent | None = None) -> Mapping[str, Any]:
+    """What a KQML client of ``deployment``'s facilitator needs to be let in: ``secret`` (the room's shared
+    secret, or in the secure profile the identity's own password), and in the secure profile ``user`` (the
+    identity of ``agent``, kind and id; none is an app's) and ``ssl`` (TLS to the deployment's CA).
 
-    def __init__(self, target: str, sender: str, *, secret: str | None = None, what: str = "KQML target") -> None:
+    The keywords are :class:`~roomsense.kqml.client.KqmlClient`'s; its ``name`` must be the ``user``.
+    """
+    profile = secure_profile(deployment)
+    if profile is None:
+        return {"secret": kqml_secret(deployment)}
+    user = own_identity(deployment, agent)
+    return {"secret": profile.password(user), "user": user, "ssl": kqml_client_context(profile)}
+
+
+class KqmlTeller:
+    """Tells facts to the KQML agent at ``HOST:PORT`` as ``sender``, from a thread of its own (see ``KqmlReporter``).
+
+    With ``deployment`` and ``agent`` (kind, id) of a secure deployment it speaks TLS and authenticates as
+    that agent's identity (which is then its sender); otherwise with ``secret``, the room's shared one.
+    """
+
+    def __init__(
+        self,
+        target: str,
+        sender: str,
+        *,
+        secret: str | None = None,
+        what: str = "KQML target",
+        deployment: Deployment | None = None,
+        agent: Agent | None = None,
+    ) -> None:
         host, port = parse_host_port(target, what=what, default_host="127.0.0.1")
-        self.reporter = KqmlReporter(host, port, sender, secret=secret)
+        profile = secure_profile(deployment)
+        if profile is not None and deployment is not None:
+            options = kqml_client_options(deployment, agent)
+            self.reporter = KqmlReporter(
+                host, port, options["user"], secret=options["secret"], user=options["user"], ssl_context=options["ssl"]
+            )
+        else:
+            self.reporter = KqmlReporter(host, port, sender, secret=secret)
         self.told = 0
 
     def tell(self, fact: tuple[Any, ...]) -> None:

@@ -38,7 +38,8 @@ def open_session(
 ) -> zenoh.Session:
     """Open a session for the deployment; the caller closes it (``with open_session(d) as session:``).
 
-    ``overrides``: :func:`~.zenoh_config.zenoh_config`'s keywords (``mode``, ``connect``, ``listen``, ``config_file``).
+    ``overrides``: :func:`~.zenoh_config.zenoh_config`'s keywords (``mode``, ``connect``, ``listen``, ``config_file``,
+    and ``as_agent``: the (kind, id) whose identity a secure deployment's session takes; none is an app's).
     When no router answers, it tries again for ``wait_s`` seconds (``None``: until one does), saying once
     through ``announce`` what it waits for; then the :class:`SessionError` names the endpoints and the remedy.
     A set ``stop`` (a signal's, see :func:`~.lifetime.stop_on_signals`) ends the wait with :class:`StoppedWaiting`.
@@ -56,6 +57,11 @@ def open_session(
             endpoints = ", ".join(json.loads(conf.get_json("connect/endpoints")))
             if deadline is not None and time.monotonic() >= deadline:
                 waited = f" (waited {wait_s:g} s)" if wait_s else ""
+                secure = _secure_refusal(conf)
+                if secure:
+                    raise SessionError(
+                        f"cannot open zenoh session: no router accepted it on {endpoints}{waited}{secure}"
+                    ) from None
                 raise SessionError(
                     f"cannot open zenoh session: no router accepted it on {endpoints}{waited}. Is one running "
                     "there (`roomsense up`, `roomsense router`), with this deployment's TLS and user/password "
@@ -69,6 +75,18 @@ def open_session(
                 time.sleep(0.5)
             elif stop.wait(0.5):
                 raise StoppedWaiting(f"stopped while waiting for a zenoh router on {endpoints}") from None
+
+
+def _secure_refusal(conf: zenoh.Config) -> str:
+    """For a session of the secure profile, what to check when no router accepts it (the router says no more)."""
+    user = json.loads(conf.get_json("transport/auth/usrpwd/user"))
+    if not user:
+        return ""
+    return (
+        f" as identity {user}: is the router up there, with this deployment's credentials (the same CA and "
+        "users.txt; `roomsense credentials` renewed since it started?), and is the password file of "
+        f"{user} the one it knows? Wait for it with --wait SECONDS"
+    )
 
 
 _RUST_PLACE = re.compile(r"\s*\]?\s*at /\S+?\.rs:\d+\.?")

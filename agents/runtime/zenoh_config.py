@@ -4,6 +4,11 @@ Zenoh rules encoded here: multicast scouting is off and ``scouting/delay`` is 0
 unless the deployment turns scouting on; clients retry their router from 0.2 s,
 doubling to 2 s; TLS files and the user/password dictionary are paths relative
 to the deployment's folder.
+
+A deployment in the secure profile (:mod:`.identity`) gets its TLS and user/password settings from
+its credentials folder instead of ``[zenoh.tls]``/``[zenoh.auth]``: a session authenticates as its
+agent's own identity (``as_agent``: kind and id; none is an app's), a router listens with TLS only,
+checks every identity's password and runs the building's access control.
 """
 
 from __future__ import annotations
@@ -15,8 +20,10 @@ from typing import Any
 import zenoh
 
 from roomsense.protocol.deployment import Deployment, ZenohConfig
+from roomsense.protocol.security import access_control
 
 from .errors import SessionError
+from .identity import Agent, SecureProfile, own_identity, router_name, secure_profile
 
 RECONNECT = {"period_init_ms": 200, "period_max_ms": 2000, "period_increase_factor": 2}
 """How fast a client retries its router after losing it: from 0.2 s, doubling, at most every 2 s."""
@@ -50,13 +57,75 @@ def zenoh_config(
     connect: Sequence[str] | None = None,
     listen: Sequence[str] | None = None,
     config_file: str | None = None,
+    as_agent: Agent | None = None,
 ) -> zenoh.Config:
     """A ``zenoh.Config`` from the deployment's ``[zenoh]`` table; explicit arguments win.
 
     With a config file (argument or ``zenoh.config_file``), the file is the
     base and only ``mode``/``connect``/``listen`` given here are applied on
-    top: the file is authoritative for everything else (TLS, ACLs, scouting).
+    top: the file is authoritative for everything else (TLS, ACLs, scouting)
+    except in the secure profile, whose settings are applied last. ``as_agent``
+    (kind, id) is whose identity a secure deployment's session takes.
     """
+    conf = _base_config(deployment, mode=mode, connect=connect, listen=listen, config_file=config_file)
+    profile = secure_profile(deployment)
+    if profile is not None and deployment is not None:
+        if _get(conf, "mode") == "router":
+            _secure_router(conf, profile, deployment)
+        else:
+            _secure_session(conf, profile, own_identity(deployment, as_agent))
+    return conf
+
+
+def _get(conf: zenoh.Config, path: str) -> Any:
+    return json.loads(conf.get_json(path))
+
+
+def _tls_only(conf: zenoh.Config, path: str, what: str, profile: SecureProfile) -> None:
+    plain = [e for e in (_get(conf, path) or []) if not str(e).startswith(("tls/", "quic/"))]
+    if plain:
+        raise SessionError(
+            f"{what} {', '.join(plain)} is not TLS, and {profile.folder} is in the secure profile "
+            "(security.toml): use tls/HOST:PORT endpoints (in deployment.toml, or with --connect/--listen)"
+        )
+
+
+def _secure_session(conf: zenoh.Config, profile: SecureProfile, name: str) -> None:
+    """A client's (or peer's) secure settings: TLS to the deployment's CA only, and identity ``name``'s password."""
+    _tls_only(conf, "connect/endpoints", "connect endpoint", profile)
+    _tls_only(conf, "listen/endpoints", "listen endpoint", profile)
+    profile.require(profile.store.ca_certificate)
+    password = profile.password(name)
+    _insert(conf, "transport/link/tls/root_ca_certificate", str(profile.store.ca_certificate))
+    _insert(conf, "transport/auth/usrpwd/user", name)
+    _insert(conf, "transport/auth/usrpwd/password", password)
+
+
+def _secure_router(conf: zenoh.Config, profile: SecureProfile, deployment: Deployment) -> None:
+    """A router's: TLS listeners with its certificate, every identity's password checked, the access control."""
+    name = router_name(deployment)
+    _tls_only(conf, "listen/endpoints", f"router {name} listen endpoint", profile)
+    _tls_only(conf, "connect/endpoints", f"router {name} link", profile)
+    store = profile.store
+    certificate, key = store.certificate(name), store.private_key(name)
+    profile.require(store.ca_certificate, certificate, key, store.users)
+    _insert(conf, "transport/link/tls/root_ca_certificate", str(store.ca_certificate))
+    _insert(conf, "transport/link/tls/listen_certificate", str(certificate))
+    _insert(conf, "transport/link/tls/listen_private_key", str(key))
+    _insert(conf, "transport/auth/usrpwd/user", name)
+    _insert(conf, "transport/auth/usrpwd/password", profile.password(name))
+    _insert(conf, "transport/auth/usrpwd/dictionary_file", str(store.users))
+    _insert(conf, "access_control", access_control(profile.building, profile.security))
+
+
+def _base_config(
+    deployment: Deployment | None,
+    *,
+    mode: str | None,
+    connect: Sequence[str] | None,
+    listen: Sequence[str] | None,
+    config_file: str | None,
+) -> zenoh.Config:
     settings = deployment.zenoh if deployment is not None else ZenohConfig()
     file = config_file or _resolve(deployment, settings.config_file)
     if file:

@@ -10,6 +10,10 @@ Routes (``MotionConfig.route``):
 
 The object dwells ``dwell_s`` at each stop, then moves to the next at ``speed_cm_s``
 while turning the short way at ``turn_deg_s`` (both end together), and loops.
+
+A stop may lie on another carpet (``MotionConfig.carpets``, one carpet id per waypoint; in a
+building, another room's): the move between stops on two carpets is a carry through the door,
+timed like any move, during which no reader reads anything (:meth:`Motion.carpet_at` is ``None``).
 """
 
 from __future__ import annotations
@@ -18,7 +22,7 @@ import bisect
 import math
 import threading
 import time
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Mapping, Sequence
 
 import numpy as np
 
@@ -26,7 +30,7 @@ from roomsense.agents.runtime import SimulationError, read_tag_map
 from roomsense.protocol.deployment import Carpet, Deployment, MotionConfig, ObjectConfig
 from roomsense.protocol.estimators.layout import layout_of
 from roomsense.protocol.geometry import CarpetFrame
-from roomsense.protocol.messages import TagRead
+from roomsense.protocol.messages import CarpetCell, TagRead
 
 from .carpet import CarpetPhysics, ReadPhysics
 
@@ -56,11 +60,20 @@ def turn_between(start: float, end: float) -> float:
 
 
 class Motion:
-    """``pose_at(t)`` for a route: (x, y, heading) at ``t`` seconds after the start."""
+    """``pose_at(t)``: (x, y, heading) ``t`` seconds after the start of a route; ``carpet_at(t)``: on which carpet."""
 
-    def __init__(self, config: MotionConfig, *, home: Stop = (0.0, 0.0, 0.0)) -> None:
+    def __init__(self, config: MotionConfig, *, home: Stop = (0.0, 0.0, 0.0), carpet: str = "") -> None:
         self.config = config
         self.stops = self._stops(config, home)
+        named = config.carpets if config.route == "waypoints" else ()
+        if len(named) > len(self.stops):
+            raise SimulationError(
+                f"motion.carpets names {len(named)} carpets for {len(self.stops)} waypoints: give one per waypoint"
+            )
+        self.carpets: tuple[str, ...] = tuple(
+            (named[i] if i < len(named) and named[i] else carpet) for i in range(len(self.stops))
+        )
+        """The carpet of each stop."""
         if config.dwell_s < 0:
             raise SimulationError(f"dwell_s must be >= 0, got {config.dwell_s}")
         if len(self.stops) > 1 and (config.speed_cm_s <= 0 or config.turn_deg_s <= 0):
@@ -101,15 +114,29 @@ class Motion:
         """When the object reaches each stop on its first lap (seconds after the start)."""
         return tuple(self._starts)
 
+    def _leg(self, t: float) -> tuple[int, float]:
+        """The stop last reached at ``t`` and how far into the move after its dwell (<= 0: still there)."""
+        t %= self.period
+        i = bisect.bisect_right(self._starts, t) - 1
+        return i, t - self._starts[i] - self.config.dwell_s
+
+    def carpet_at(self, t: float) -> str | None:
+        """The carpet the object is on ``t`` seconds after the start; ``None`` while carried between two carpets."""
+        if self.period <= 0:
+            return self.carpets[0]
+        i, into = self._leg(t)
+        here, there = self.carpets[i], self.carpets[(i + 1) % len(self.stops)]
+        if into <= 0 or here == there:
+            return here
+        return None if into < self._moves[i] else there
+
     def pose_at(self, t: float) -> Stop:
         """Where the object is ``t`` seconds after the start (the route loops)."""
         if self.period <= 0:
             x, y, h = self.stops[0]
             return x, y, h % 360.0
-        t %= self.period
-        i = bisect.bisect_right(self._starts, t) - 1
+        i, into = self._leg(t)
         x, y, heading = self.stops[i]
-        into = t - self._starts[i] - self.config.dwell_s
         if into <= 0 or self._moves[i] <= 0:
             return x, y, heading % 360.0
         nx, ny, nh = self.stops[(i + 1) % len(self.stops)]
@@ -118,12 +145,13 @@ class Motion:
 
 
 class SimulatedObject:
-    """An object following its scripted motion on a carpet; ``read(reader)`` reads one of its readers now.
+    """An object following its scripted motion over carpets; ``read(reader)`` reads one of its readers now.
 
-    Reads go through :class:`~.carpet.CarpetPhysics` with the radius and
-    probabilities of the object's ``motion`` config (a static object at the carpet's
-    centre when it has none), seeded by its ``seed``. Thread-safe: each reader's
-    driver may call :meth:`read` from its own thread.
+    Reads go through :class:`~.carpet.CarpetPhysics` of the carpet the object is on (its own, or the
+    carpet its route's stop names) with the radius and probabilities of the object's ``motion``
+    config (a static object at the carpet's centre when it has none), seeded by its ``seed``. Each
+    read's cell names its carpet. Thread-safe: each reader's driver may call :meth:`read` from its
+    own thread.
     """
 
     def __init__(
@@ -139,8 +167,23 @@ class SimulatedObject:
         config = object_config.motion or MotionConfig(route="static")
         frame = CarpetFrame.of(self.carpet)
         centre = frame.to_room(self.carpet.width / 2, self.carpet.height / 2)
-        self.motion = Motion(config, home=(*centre, frame.rotation_deg))
-        self.physics = CarpetPhysics(self.carpet, ReadPhysics.of(config))
+        self.motion = Motion(config, home=(*centre, frame.rotation_deg), carpet=self.carpet.id)
+        read_physics = ReadPhysics.of(config)
+        known = {carpet.id: carpet for carpet in deployment.carpets}
+        self._on: dict[str, _OnCarpet] = {}
+        tag_map = read_tag_map(deployment)
+        for i, carpet_id in enumerate(self.motion.carpets):
+            if carpet_id in self._on:
+                continue
+            carpet = known.get(carpet_id)
+            if carpet is None:
+                raise SimulationError(
+                    f"object {object_config.id!r}: waypoint {i + 1} lies on carpet {carpet_id!r}, which the"
+                    f" deployment does not have (its carpets: {', '.join(known)}); name one of them in motion.carpets"
+                )
+            self._on[carpet_id] = _OnCarpet.of(carpet, read_physics, tag_map)
+        self.physics = self._on[self.motion.carpets[0]].physics
+        """The physics of the carpet the route starts on."""
         layout = layout_of(object_config)
         self._offsets = dict(zip(layout.reader_ids, layout.offsets, strict=True))
         self._front = math.radians(layout.front_deg)
@@ -149,17 +192,14 @@ class SimulatedObject:
         self._start = clock()
         self._rng = np.random.default_rng(config.seed)
         self._lock = threading.Lock()
-        uids: dict[tuple[int, int, int, int], str] = {}
-        for uid, cell in read_tag_map(deployment).items():
-            if not cell.carpet or cell.carpet == self.carpet.id:
-                uids[(cell.m, cell.n, cell.x, cell.y)] = uid
-        self._uids = uids
-        table = self.physics.tags
-        self._cells = [table.cell(i, carpet=self.carpet.id) for i in range(len(table))]
 
     def pose(self) -> Stop:
         """The scripted pose now: room (x, y) cm and heading in degrees."""
         return self.motion.pose_at(self._clock() - self._start)
+
+    def on_carpet(self) -> str | None:
+        """The carpet the object is on now (``None`` while it is carried between carpets)."""
+        return self.motion.carpet_at(self._clock() - self._start)
 
     def reader_position(self, reader_id: str, pose: Stop) -> tuple[float, float]:
         offset = self._offsets.get(reader_id)
@@ -172,28 +212,52 @@ class SimulatedObject:
 
     def read(self, reader_id: str) -> TagRead | None:
         """What reader ``reader_id`` reads now, or ``None`` when it reads nothing."""
-        x, y = self.reader_position(reader_id, self.pose())
+        t = self._clock() - self._start
+        x, y = self.reader_position(reader_id, self.motion.pose_at(t))
+        carpet = self.motion.carpet_at(t)
+        if carpet is None:
+            return None
+        on = self._on[carpet]
         with self._lock:
-            tag = self.physics.read_one(x, y, self._rng)
+            tag = on.physics.read_one(x, y, self._rng)
         if tag < 0:
             return None
-        cell = self._cells[tag]
-        return TagRead(
-            reader=reader_id, time=self._wall(), cell=cell, uid=self._uids.get((cell.m, cell.n, cell.x, cell.y))
-        )
+        return on.read(reader_id, tag, self._wall())
 
     def scan(self, readers: Sequence[str] | None = None) -> list[TagRead]:
         """All (or the given) readers read at one instant; readers that read nothing are absent."""
-        pose = self.pose()
+        t = self._clock() - self._start
+        pose = self.motion.pose_at(t)
+        carpet = self.motion.carpet_at(t)
+        if carpet is None:
+            return []
+        on = self._on[carpet]
         ids = list(self._offsets) if readers is None else list(readers)
         points = [self.reader_position(r, pose) for r in ids]
         now = self._wall()
-        reads = []
         with self._lock:
-            tags = [self.physics.read_one(x, y, self._rng) for x, y in points]
-        for reader_id, tag in zip(ids, tags, strict=True):
-            if tag >= 0:
-                cell = self._cells[tag]
-                uid = self._uids.get((cell.m, cell.n, cell.x, cell.y))
-                reads.append(TagRead(reader=reader_id, time=now, cell=cell, uid=uid))
-        return reads
+            tags = [on.physics.read_one(x, y, self._rng) for x, y in points]
+        return [on.read(reader_id, tag, now) for reader_id, tag in zip(ids, tags, strict=True) if tag >= 0]
+
+
+class _OnCarpet:
+    """One carpet as a simulated object reads it: its physics, its cells (naming the carpet) and their UIDs."""
+
+    def __init__(self, physics: CarpetPhysics, cells: list[CarpetCell], uids: dict[tuple[int, int, int, int], str]):
+        self.physics = physics
+        self.cells = cells
+        self.uids = uids
+
+    @classmethod
+    def of(cls, carpet: Carpet, read_physics: ReadPhysics, tag_map: Mapping[str, CarpetCell]) -> _OnCarpet:
+        physics = CarpetPhysics(carpet, read_physics)
+        uids: dict[tuple[int, int, int, int], str] = {}
+        for uid, cell in tag_map.items():
+            if not cell.carpet or cell.carpet == carpet.id:
+                uids[(cell.m, cell.n, cell.x, cell.y)] = uid
+        table = physics.tags
+        return cls(physics, [table.cell(i, carpet=carpet.id) for i in range(len(table))], uids)
+
+    def read(self, reader_id: str, tag: int, now: float) -> TagRead:
+        cell = self.cells[tag]
+        return TagRead(reader=reader_id, time=now, cell=cell, uid=self.uids.get((cell.m, cell.n, cell.x, cell.y)))

@@ -18,6 +18,7 @@ from .errors import (
     UnknownTagError,
 )
 from .layout import ReaderLayout, carpet_info, layout_of
+from .reads import carpet_named
 from .result import Estimate, NoFix
 
 __all__ = [
@@ -39,6 +40,7 @@ __all__ = [
     "UnknownReaderError",
     "UnknownTagError",
     "carpet_info",
+    "carpet_named",
     "cell_points",
     "default_tolerance",
     "estimate",

@@ -78,3 +78,26 @@ def _lookup(read: TagRead, tag_map: Mapping[str, CarpetCell] | None) -> CarpetCe
     if cell is None:
         raise UnknownTagError(read.reader, f"UID {read.uid} is not in the tag map ({len(tag_map)} tags)")
     return cell
+
+
+def carpet_named(reads: Sequence[TagRead], tag_map: Mapping[str, CarpetCell] | None, default: str) -> str:
+    """The carpet most of a scan's reads lie on: each read's cell names it, or the tag map's cell for its UID.
+
+    A cell that names no carpet lies on ``default`` (the carpet the object was on); a tie keeps ``default``
+    when it is among the most named, else the first of them in read order. No read: ``default``.
+    """
+    counts: dict[str, int] = {}
+    for read in reads:
+        cell = read.cell
+        if cell is None and read.uid is not None and tag_map is not None:
+            cell = tag_map.get(read.uid.upper())
+        if cell is None:
+            continue
+        name = cell.carpet or default
+        counts[name] = counts.get(name, 0) + 1
+    if not counts:
+        return default
+    most = max(counts.values())
+    if counts.get(default) == most:
+        return default
+    return next(name for name, count in counts.items() if count == most)

@@ -62,8 +62,12 @@ class SampleValidator:
         self.past_skew_s = settings.past_skew_s
         self.ad_hoc_objects = settings.ad_hoc_objects
         self.bounds = RoomBounds.of(deployment)
-        self.listed = frozenset(o.id for o in deployment.objects) | frozenset(t.id for t in deployment.terminals)
-        """The object ids the deployment names (objects and terminals)."""
+        self.listed = (
+            frozenset(o.id for o in deployment.objects)
+            | frozenset(t.id for t in deployment.terminals)
+            | frozenset(deployment.visitors)
+        )
+        """The object ids the deployment names (objects, terminals, and a building's objects of other rooms)."""
         self.verdicts: dict[str, SampleRefused | None] = {}
         """The ids judged so far and their refusal (``None``: taken); see :meth:`check_object`."""
 

@@ -193,6 +193,7 @@ def test_twenty_objects_through_kill_9_of_the_stores_and_a_router_restart(tmp_pa
 
     router = start_router()
     command = [sys.executable, "-m", "roomsense.agents", "up", str(folder), "--connect", endpoint, "--quiet"]
+    command.append("--no-web")
     files = ["--kqml-port", str(kqml_port), "--db", f"sqlite:///{db}", "--log-dir", str(tmp_path / "log")]
     up_process = subprocess.Popen(
         [*command, *files], cwd=tmp_path, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True

@@ -11,7 +11,10 @@ numbered by the state's one counter. Each rule is a part of its own:
 * facing (:mod:`.facing`): objects and zones in view, evaluated in batches;
 * floor tiles (:mod:`.tiles`): who stands on which tile;
 * liveness (here): an object whose liveliness token disappears is lost
-  (``ObjectLost``); its zone, proximity and facing relations end with it.
+  (``ObjectLost``); its zone, proximity and facing relations end with it;
+* rooms (here): an object whose agent says ``ObjectLeaving`` is let go (``ObjectLeftRoom``, its
+  relations ended, forgotten: its token's end then is no loss); one whose agent says
+  ``ObjectEntering`` is announced (``ObjectEnteredRoom``) with its first pose in this room.
 """
 
 from __future__ import annotations
@@ -25,15 +28,22 @@ import msgspec
 from roomsense.agents.context.errors import QueryError
 from roomsense.protocol.deployment import Deployment
 from roomsense.protocol.messages import (
+    FacingBegan,
     FloorEvent,
     ObjectAppeared,
+    ObjectEnteredRoom,
+    ObjectEntering,
     ObjectEvent,
+    ObjectLeaving,
+    ObjectLeftRoom,
     ObjectLifted,
     ObjectLost,
     ObjectMoved,
     ObjectPlaced,
     Occupancy,
     Pose,
+    ProximityBegan,
+    ZoneEntered,
 )
 
 from .events import Clock, EventSource, wall_clock
@@ -72,7 +82,11 @@ class ContextState:
         self._tiles = FloorTiles(self.changed)
         self._objects = self._roster.objects
         self._moved = self._facing.moved
+        self._arriving: dict[str, str] = {}
+        """Objects that said ``ObjectEntering`` and have no pose here yet: the room they come from."""
         self.stale_poses = 0
+        self.left = 0
+        self.entered = 0
 
     @classmethod
     def for_deployment(cls, deployment: Deployment, **kwargs: Any) -> ContextState:
@@ -119,6 +133,10 @@ class ContextState:
         if tracked.kind == "terminal":
             changed.add("location")
         events: list[Any] = []
+        if self._arriving:
+            from_room = self._arriving.pop(object_id, None)
+            if from_room is not None:
+                events.append(self._entered(object_id, from_room, pose))
         x, y = pose.x, pose.y
         if self.zone_index.zones:
             self._zones.update(tracked, x, y, self.settings.zone_sigma_k * pose.sigma_xy, events)
@@ -136,6 +154,13 @@ class ContextState:
                 pose = msgspec.structs.replace(pose, seq=event.seq)
             events = self.update_pose(pose, received)
             tracked = objects[event.object]
+        elif isinstance(event, ObjectLeaving):
+            return self._leave(event.object, event.to_room)
+        elif isinstance(event, ObjectEntering):
+            if tracked is not None and tracked.pose is not None and tracked.pose.seq > event.seq:
+                return [self._entered(event.object, event.from_room, tracked.pose)]  # its pose came first
+            self._arriving[event.object] = event.from_room
+            return []
         elif isinstance(event, ObjectLifted):
             if tracked is None:
                 if event.last is None:
@@ -167,6 +192,52 @@ class ContextState:
         self._facing.end_all(tracked, events)
         self._roster.deactivate(tracked)
         return events
+
+    def _leave(self, object_id: str, to_room: str) -> list[Any]:
+        """The object went to ``to_room``: its relations end, then it is forgotten (no ``ObjectLost`` follows)."""
+        self._arriving.pop(object_id, None)
+        tracked = self._objects.get(object_id)
+        events: list[Any] = [self._events.make(ObjectLeftRoom, object=object_id, to_room=to_room)]
+        self.left += 1
+        self.changed.add("alive")
+        self.changed.add("pose")
+        if tracked is None:
+            return events
+        self._zones.leave_all(tracked, events)
+        self._proximity.end_all(tracked, events)
+        self._facing.end_all(tracked, events)
+        self._roster.release(tracked)
+        return events
+
+    def end_everything(self) -> list[Any]:
+        """The context stops: every zone, proximity and facing relation ends now (the events that say so, in id
+        order), so that no one counts the time it is down. The objects stay tracked."""
+        events: list[Any] = []
+        for object_id in sorted(self._objects):
+            tracked = self._objects[object_id]
+            self._zones.leave_all(tracked, events)
+            self._proximity.end_all(tracked, events)
+            self._facing.end_all(tracked, events)
+        return events
+
+    def announce_everything(self) -> list[Any]:
+        """The relations the state holds, as the events that begin them: what a context that starts (after a
+        rebuild) tells of the room, since the one before it ended them when it stopped."""
+        make = self._events.make
+        events: list[Any] = []
+        for object_id in sorted(self._objects):
+            for zone in sorted(self._objects[object_id].zones):
+                events.append(make(ZoneEntered, object=object_id, zone=zone))
+        for a, b, how_far in self.near_pairs():
+            events.append(make(ProximityBegan, object=a, other=b, distance=how_far))
+        for viewer, target, kind in self.facing_pairs():
+            events.append(make(FacingBegan, object=viewer, target=target, target_kind=kind))
+        return events
+
+    def _entered(self, object_id: str, from_room: str, pose: Pose) -> Any:
+        self.entered += 1
+        self.changed.add("alive")
+        return self._events.make(ObjectEnteredRoom, object=object_id, from_room=from_room, pose=pose)
 
     def evaluate_facing(self) -> list[Any]:
         """Facing relations of the objects that moved since the last call (see :mod:`.facing`)."""

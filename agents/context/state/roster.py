@@ -103,6 +103,12 @@ class Roster:
         self.active[tracked.row] = False
         self.aims[tracked.row] = False
 
+    def release(self, tracked: Tracked) -> None:
+        """Forget an object that went to another room: its row stays inactive, its id is free to be tracked anew."""
+        self.deactivate(tracked)
+        if self.objects.get(tracked.id) is tracked:
+            del self.objects[tracked.id]
+
     def get(self, object_id: str) -> Tracked:
         try:
             return self.objects[object_id]

@@ -8,7 +8,7 @@ from __future__ import annotations
 
 from roomsense.agents.history.errors import BackendError
 
-from .base import INTERVAL_KINDS, HistoryBackend, SqlHistoryBackend, split_rows
+from .base import INTERVAL_KINDS, HistoryBackend, Rooms, SqlHistoryBackend, split_rows
 
 
 def open_backend(url: str, *, synchronous: str = "NORMAL") -> HistoryBackend:
@@ -27,4 +27,4 @@ def open_backend(url: str, *, synchronous: str = "NORMAL") -> HistoryBackend:
     raise BackendError(f"unknown history database URL {url!r} (use sqlite:///path or postgresql://…)")
 
 
-__all__ = ["INTERVAL_KINDS", "HistoryBackend", "SqlHistoryBackend", "open_backend", "split_rows"]
+__all__ = ["INTERVAL_KINDS", "HistoryBackend", "Rooms", "SqlHistoryBackend", "open_backend", "split_rows"]

@@ -25,8 +25,12 @@ from roomsense.agents.history.errors import StorageError
 from roomsense.agents.history.quarantine import Refused
 from roomsense.agents.history.records import EventRow, PoseRow, Row, screen
 
-INTERVAL_KINDS = ("zone-entered", "zone-left", "object-lost")
-"""The context events that open and close zone intervals."""
+INTERVAL_KINDS = ("zone-entered", "zone-left", "object-lost", "object-left-room")
+"""The context events that open and close zone intervals (a lost object, or one that left the room, is in none of
+the room's zones any more)."""
+
+Rooms = Sequence[str] | None
+"""The rooms a read is about (their rows only), or ``None`` for every row whatever its room."""
 
 log = logging.getLogger(__name__)
 
@@ -103,17 +107,28 @@ class HistoryBackend(ABC):
 
     @abstractmethod
     def trajectory(
-        self, object_id: str, start: float, end: float, limit: int
-    ) -> list[tuple[float, float, float, float | None, int]]:
-        """``(t, x, y, heading, seq)`` of the object's poses in ``[start, end]``, in time order."""
+        self, object_id: str, start: float, end: float, limit: int, *, rooms: Rooms = None
+    ) -> list[tuple[float, float, float, float | None, int, str]]:
+        """``(t, x, y, heading, seq, room)`` of the object's poses in ``[start, end]`` (in ``rooms``), in time order."""
 
     @abstractmethod
+    def stored_poses(
+        self, object_id: str, start: float, end: float, limit: int, *, rooms: Rooms = None
+    ) -> list[tuple[bytes, str]]:
+        """The stored JSON of the same poses, each with its room."""
+
     def trajectory_payloads(self, object_id: str, start: float, end: float, limit: int) -> list[bytes]:
-        """The stored JSON of the same poses."""
+        """The stored JSON of the object's poses in ``[start, end]``, whichever room they are in."""
+        return [payload for payload, _ in self.stored_poses(object_id, start, end, limit)]
 
     @abstractmethod
+    def located_at(self, object_id: str, t: float, *, rooms: Rooms = None) -> tuple[bytes, str] | None:
+        """The JSON of the object's last pose observed at or before ``t`` (in ``rooms``), and its room."""
+
     def pose_at(self, object_id: str, t: float) -> bytes | None:
-        """The JSON of the object's last pose observed at or before ``t``."""
+        """The JSON of the object's last pose observed at or before ``t``, whichever room it was in."""
+        found = self.located_at(object_id, t)
+        return None if found is None else found[0]
 
     @abstractmethod
     def events(
@@ -125,18 +140,21 @@ class HistoryBackend(ABC):
         kinds: Sequence[str] = (),
         stream: str | None = None,
         limit: int = 10_000,
-    ) -> list[bytes]:
-        """The stored JSON of the events in ``[start, end]`` (of one object, or all), in time order."""
+        rooms: Rooms = None,
+    ) -> list[tuple[bytes, str]]:
+        """The stored JSON of the events in ``[start, end]`` (of one object, or all; in ``rooms``), each with its
+        room, in time order."""
 
     @abstractmethod
     def interval_events(
-        self, end: float, *, zone: str | None = None, object_id: str | None = None
-    ) -> list[tuple[str, str, str | None, float]]:
-        """``(object, kind, zone, t)`` of zone-entered/zone-left (for ``zone``) and object-lost up to ``end``."""
+        self, end: float, *, zone: str | None = None, object_id: str | None = None, rooms: Rooms = None
+    ) -> list[tuple[str, str, str | None, float, str]]:
+        """``(object, kind, zone, t, room)`` of the context events that open and close zone intervals
+        (:data:`INTERVAL_KINDS`; zone-entered and zone-left of ``zone`` only, when given) up to ``end``."""
 
     @abstractmethod
-    def objects(self) -> list[tuple[str, int, float, float, int]]:
-        """``(object, poses, first t, last t, last seq)`` per object with poses."""
+    def objects(self, *, rooms: Rooms = None) -> list[tuple[str, int, float, float, int]]:
+        """``(object, poses, first t, last t, last seq)`` per object with poses (in ``rooms``)."""
 
     @abstractmethod
     def counts(self) -> dict[str, int]:
@@ -384,32 +402,39 @@ class SqlHistoryBackend(HistoryBackend):
     def seqs(self, object_id: str) -> list[int]:
         rows = self._rows(
             "SELECT seq FROM poses WHERE object = ?"
-            " UNION ALL SELECT seq FROM events WHERE stream = 'object' AND source = ? ORDER BY 1",
+            " UNION ALL SELECT seq FROM events WHERE stream = 'object' AND object = ? ORDER BY 1",
             (object_id, object_id),
         )
         return [seq for (seq,) in rows]
 
     def trajectory(
-        self, object_id: str, start: float, end: float, limit: int
-    ) -> list[tuple[float, float, float, float | None, int]]:
+        self, object_id: str, start: float, end: float, limit: int, *, rooms: Rooms = None
+    ) -> list[tuple[float, float, float, float | None, int, str]]:
+        where, params = _in_rooms(rooms)
         return self._rows(
-            f"SELECT t_obs, x, y, heading, seq FROM {self.trajectory_source}"
-            " WHERE object = ? AND t_obs >= ? AND t_obs <= ? ORDER BY t_obs LIMIT ?",
-            (object_id, self._bound(start), self._bound(end), limit),
+            f"SELECT t_obs, x, y, heading, seq, room FROM {self.trajectory_source}"
+            f" WHERE object = ? AND t_obs >= ? AND t_obs <= ?{where} ORDER BY t_obs LIMIT ?",
+            (object_id, self._bound(start), self._bound(end), *params, limit),
         )
 
-    def trajectory_payloads(self, object_id: str, start: float, end: float, limit: int) -> list[bytes]:
+    def stored_poses(
+        self, object_id: str, start: float, end: float, limit: int, *, rooms: Rooms = None
+    ) -> list[tuple[bytes, str]]:
+        where, params = _in_rooms(rooms)
         rows = self._rows(
-            "SELECT payload FROM poses WHERE object = ? AND t_obs >= ? AND t_obs <= ? ORDER BY t_obs LIMIT ?",
-            (object_id, self._bound(start), self._bound(end), limit),
+            "SELECT payload, room FROM poses"
+            f" WHERE object = ? AND t_obs >= ? AND t_obs <= ?{where} ORDER BY t_obs LIMIT ?",
+            (object_id, self._bound(start), self._bound(end), *params, limit),
         )
-        return [bytes(payload) for (payload,) in rows]
+        return [(bytes(payload), room) for payload, room in rows]
 
-    def pose_at(self, object_id: str, t: float) -> bytes | None:
+    def located_at(self, object_id: str, t: float, *, rooms: Rooms = None) -> tuple[bytes, str] | None:
+        where, params = _in_rooms(rooms)
         rows = self._rows(
-            "SELECT payload FROM poses WHERE object = ? AND t_obs <= ? ORDER BY t_obs DESC LIMIT 1", (object_id, t)
+            f"SELECT payload, room FROM poses WHERE object = ? AND t_obs <= ?{where} ORDER BY t_obs DESC LIMIT 1",
+            (object_id, self._bound(t), *params),
         )
-        return bytes(rows[0][0]) if rows else None
+        return (bytes(rows[0][0]), rows[0][1]) if rows else None
 
     def events(
         self,
@@ -420,7 +445,8 @@ class SqlHistoryBackend(HistoryBackend):
         kinds: Sequence[str] = (),
         stream: str | None = None,
         limit: int = 10_000,
-    ) -> list[bytes]:
+        rooms: Rooms = None,
+    ) -> list[tuple[bytes, str]]:
         where = ["t_obs >= ?", "t_obs <= ?"]
         params: list[Any] = [self._bound(start), self._bound(end)]
         if object_id is not None:
@@ -432,28 +458,41 @@ class SqlHistoryBackend(HistoryBackend):
         if stream is not None:
             where.append("stream = ?")
             params.append(stream)
+        in_rooms, room_params = _in_rooms(rooms)
+        params.extend(room_params)
         params.append(limit)
-        rows = self._rows(f"SELECT payload FROM events WHERE {' AND '.join(where)} ORDER BY t_obs, seq LIMIT ?", params)
-        return [bytes(payload) for (payload,) in rows]
+        rows = self._rows(
+            f"SELECT payload, room FROM events WHERE {' AND '.join(where)}{in_rooms} ORDER BY t_obs, seq LIMIT ?",
+            params,
+        )
+        return [(bytes(payload), room) for payload, room in rows]
 
     def interval_events(
-        self, end: float, *, zone: str | None = None, object_id: str | None = None
-    ) -> list[tuple[str, str, str | None, float]]:
+        self, end: float, *, zone: str | None = None, object_id: str | None = None, rooms: Rooms = None
+    ) -> list[tuple[str, str, str | None, float, str]]:
         where = ["stream = 'context'", f"kind IN ({', '.join('?' * len(INTERVAL_KINDS))})", "t_obs <= ?"]
         params: list[Any] = [*INTERVAL_KINDS, self._bound(end)]
         if zone is not None:
-            where.append("(kind = 'object-lost' OR ref = ?)")
+            where.append("(kind NOT IN ('zone-entered', 'zone-left') OR ref = ?)")
             params.append(zone)
         if object_id is not None:
             where.append("object = ?")
             params.append(object_id)
+        in_rooms, room_params = _in_rooms(rooms)
+        params.extend(room_params)
         return self._rows(
-            f"SELECT object, kind, ref, t_obs FROM events WHERE {' AND '.join(where)} ORDER BY t_obs, seq", params
+            f"SELECT object, kind, ref, t_obs, room FROM events WHERE {' AND '.join(where)}{in_rooms}"
+            " ORDER BY t_obs, seq",
+            params,
         )
 
-    def objects(self) -> list[tuple[str, int, float, float, int]]:
+    def objects(self, *, rooms: Rooms = None) -> list[tuple[str, int, float, float, int]]:
+        in_rooms, params = _in_rooms(rooms)
+        where = f" WHERE {in_rooms[len(' AND ') :]}" if in_rooms else ""
         return self._rows(
-            "SELECT object, COUNT(*), MIN(t_obs), MAX(t_obs), MAX(seq) FROM poses GROUP BY object ORDER BY object"
+            f"SELECT object, COUNT(*), MIN(t_obs), MAX(t_obs), MAX(seq) FROM poses{where} GROUP BY object"
+            " ORDER BY object",
+            params,
         )
 
     def counts(self) -> dict[str, int]:
@@ -468,6 +507,15 @@ class SqlHistoryBackend(HistoryBackend):
             self._close_readers()
             if self._writer is not None:
                 self._writer.close()
+
+
+def _in_rooms(rooms: Rooms) -> tuple[str, list[str]]:
+    """`` AND room IN (?, …)`` and its parameters for ``rooms`` (nothing for ``None``, no row for none)."""
+    if rooms is None:
+        return "", []
+    if not rooms:
+        return " AND 0 = 1", []
+    return f" AND room IN ({', '.join('?' * len(rooms))})", list(rooms)
 
 
 def split_rows(rows: Sequence[Row]) -> tuple[list[PoseRow], list[EventRow]]:

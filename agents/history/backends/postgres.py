@@ -1,4 +1,10 @@
-"""The PostgreSQL history backend (psycopg 3, the ``postgres`` extra): same tables and queries as SQLite."""
+"""The PostgreSQL history backend (psycopg 3, the ``postgres`` extra): same tables and queries as SQLite.
+
+The schema is versioned in a table of its own, ``roomsense_schema``: :data:`MIGRATIONS` are applied in order,
+each in one transaction with its version, under an advisory lock, so several stores (a building's store and a
+room's own) may open one database at the same time. Migration 1 is the first schema (its statements take a
+database made before versioning as it is); migration 2 gives every row its room, as SQLite's migration 3 does.
+"""
 
 from __future__ import annotations
 
@@ -7,12 +13,15 @@ from collections.abc import Sequence
 from typing import Any
 
 from roomsense.agents.history import quarantine
-from roomsense.agents.history.errors import BackendUnavailable, StorageError
+from roomsense.agents.history.errors import BackendError, BackendUnavailable, StorageError
 from roomsense.agents.history.records import EventRow, PoseRow
 
 from .base import Problem, Reopened, SqlHistoryBackend
 
 log = logging.getLogger(__name__)
+
+SCHEMA_LOCK = 7_406_931_771_542_265_913
+"""The advisory lock held while the schema is checked and migrated (any 64-bit number of our own)."""
 
 SCHEMA = [
     """
@@ -42,6 +51,29 @@ SCHEMA = [
     """,
 ]
 
+ROOMS = [
+    "ALTER TABLE poses ADD COLUMN IF NOT EXISTS room TEXT NOT NULL DEFAULT ''",
+    "DROP INDEX IF EXISTS poses_trajectory",
+    "CREATE INDEX poses_trajectory ON poses (object, t_obs) INCLUDE (x, y, heading, seq, room)",
+    "ALTER TABLE events ADD COLUMN IF NOT EXISTS room TEXT NOT NULL DEFAULT ''",
+    "ALTER TABLE events DROP CONSTRAINT IF EXISTS events_pkey",
+    "CREATE UNIQUE INDEX events_object_seq ON events (object, seq, source) WHERE stream = 'object'",
+    "CREATE UNIQUE INDEX events_room_seq ON events (stream, room, source, object, seq) WHERE stream <> 'object'",
+]
+
+MIGRATIONS = [SCHEMA, ROOMS]
+"""Migration ``i`` (0-based) brings the schema to version ``i + 1``. Never edit an applied one: append."""
+
+
+_INSERT_POSE = (
+    "INSERT INTO poses (object, seq, t_obs, t_arr, x, y, heading, sigma_xy, estimator, payload, room)"
+    " VALUES (%s, %s, %s, %s, %s, %s, %s, %s, %s, %s, %s) ON CONFLICT DO NOTHING"
+)
+_INSERT_EVENT = (
+    "INSERT INTO events (stream, source, object, seq, kind, t_obs, t_arr, ref, payload, room)"
+    " VALUES (%s, %s, %s, %s, %s, %s, %s, %s, %s, %s) ON CONFLICT DO NOTHING"
+)
+
 
 def _psycopg() -> Any:
     try:
@@ -62,13 +94,50 @@ class PostgresBackend(SqlHistoryBackend):
     def _connect_writer(self) -> Any:
         try:
             writer = self._psycopg.connect(self.url, autocommit=False, connect_timeout=5)
-            with writer.cursor() as cur:
-                for statement in SCHEMA:
-                    cur.execute(statement)
-            writer.commit()
         except self._psycopg.OperationalError as exc:
             raise BackendUnavailable(f"cannot reach PostgreSQL at {self.redacted_url}: {exc}") from exc
+        try:
+            self._migrate(writer)
+        except BaseException:
+            writer.close()
+            raise
         return writer
+
+    def _migrate(self, writer: Any) -> int:
+        """Apply the migrations the database lacks, one transaction each; returns its version."""
+        errors = self._psycopg
+        known = len(MIGRATIONS)
+        while True:
+            version = 0
+            try:
+                with writer.cursor() as cur:
+                    cur.execute("SELECT pg_advisory_xact_lock(%s)", (SCHEMA_LOCK,))
+                    cur.execute("CREATE TABLE IF NOT EXISTS roomsense_schema (version INTEGER NOT NULL)")
+                    cur.execute("SELECT MAX(version) FROM roomsense_schema")
+                    version = cur.fetchone()[0] or 0
+                    if version >= known:
+                        writer.commit()
+                        if version > known:
+                            raise BackendError(
+                                f"{self.redacted_url}: the history schema is version {version}, newer than this"
+                                f" program knows ({known}): run the newer roomsense, or give it another database"
+                            )
+                        return version
+                    for statement in MIGRATIONS[version]:
+                        cur.execute(statement)
+                    cur.execute("DELETE FROM roomsense_schema")
+                    cur.execute("INSERT INTO roomsense_schema VALUES (%s)", (version + 1,))
+                writer.commit()
+            except errors.OperationalError as exc:
+                writer.rollback()
+                raise BackendUnavailable(f"cannot reach PostgreSQL at {self.redacted_url}: {exc}") from exc
+            except errors.Error as exc:
+                writer.rollback()
+                raise BackendError(
+                    f"{self.redacted_url}: migrating the history schema to version {version + 1} failed: {exc}"
+                ) from exc
+            if version > 0:
+                log.info("%s: the history schema is migrated to version %d", self.redacted_url, version + 1)
 
     @property
     def redacted_url(self) -> str:
@@ -147,14 +216,10 @@ class PostgresBackend(SqlHistoryBackend):
         new = 0
         with self._conn().cursor() as cur:
             if poses:
-                cur.executemany(
-                    "INSERT INTO poses VALUES (%s, %s, %s, %s, %s, %s, %s, %s, %s, %s) ON CONFLICT DO NOTHING", poses
-                )
+                cur.executemany(_INSERT_POSE, poses)
                 new += max(cur.rowcount, 0)
             if events:
-                cur.executemany(
-                    "INSERT INTO events VALUES (%s, %s, %s, %s, %s, %s, %s, %s, %s) ON CONFLICT DO NOTHING", events
-                )
+                cur.executemany(_INSERT_EVENT, events)
                 new += max(cur.rowcount, 0)
         return new
 

@@ -1,6 +1,8 @@
 """The SQLite history backend (stdlib ``sqlite3``, WAL, one writer connection and one reader per thread).
 
-Migration 2 adds the quarantine table (rows the store could not take, with the reason).
+Migration 2 adds the quarantine table (rows the store could not take, with the reason); migration 3 gives
+every pose and event its room (``""`` for the rows already stored) and makes context and floor events unique per
+room (each room's context agent counts on its own), an object's rows staying unique on ``(object, seq)``.
 """
 
 from __future__ import annotations
@@ -73,10 +75,40 @@ MIGRATIONS = [
         reason  TEXT    NOT NULL
     );
     """,
+    """
+    ALTER TABLE poses ADD COLUMN room TEXT NOT NULL DEFAULT '';
+    DROP INDEX poses_trajectory;
+    CREATE INDEX poses_trajectory ON poses (object, t_obs, x, y, heading, seq, room);
+    CREATE TABLE events_of_rooms (
+        stream  TEXT    NOT NULL,
+        source  TEXT    NOT NULL,
+        object  TEXT    NOT NULL,
+        seq     INTEGER NOT NULL,
+        kind    TEXT    NOT NULL,
+        t_obs   REAL    NOT NULL,
+        t_arr   REAL    NOT NULL,
+        ref     TEXT,
+        payload BLOB    NOT NULL,
+        room    TEXT    NOT NULL DEFAULT ''
+    );
+    INSERT INTO events_of_rooms SELECT stream, source, object, seq, kind, t_obs, t_arr, ref, payload, '' FROM events;
+    DROP TABLE events;
+    ALTER TABLE events_of_rooms RENAME TO events;
+    CREATE UNIQUE INDEX events_object_seq ON events (object, seq, source) WHERE stream = 'object';
+    CREATE UNIQUE INDEX events_room_seq ON events (stream, room, source, object, seq) WHERE stream <> 'object';
+    CREATE INDEX events_object_time ON events (object, t_obs);
+    CREATE INDEX events_kind_time ON events (kind, t_obs);
+    """,
 ]
 
-_INSERT_POSE = "INSERT OR IGNORE INTO poses VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?, ?)"
-_INSERT_EVENT = "INSERT OR IGNORE INTO events VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?)"
+_INSERT_POSE = (
+    "INSERT OR IGNORE INTO poses (object, seq, t_obs, t_arr, x, y, heading, sigma_xy, estimator, payload, room)"
+    " VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?)"
+)
+_INSERT_EVENT = (
+    "INSERT OR IGNORE INTO events (stream, source, object, seq, kind, t_obs, t_arr, ref, payload, room)"
+    " VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?, ?)"
+)
 _INSERT_QUARANTINE = (
     "INSERT INTO quarantine (at, stream, source, object, seq, arrival, size, payload, reason)"
     " VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?)"

@@ -20,7 +20,7 @@ OBJECTS = {"stand", "tv", "board-1", "board-2"}
 
 def test_plain_zenoh_app_reads_every_documented_key(tmp_path: Path) -> None:
     endpoint = f"tcp/127.0.0.1:{free_port()}"
-    room = ["up", str(ROOT / "deployments" / "smart-room"), "--quiet", "--listen", endpoint]
+    room = ["up", str(ROOT / "deployments" / "smart-room"), "--quiet", "--no-web", "--listen", endpoint]
     files = ["--db", f"sqlite:///{tmp_path}/h.sqlite3", "--log-dir", str(tmp_path / "log")]
     up = subprocess.Popen(
         [sys.executable, "-m", "roomsense.agents", *room, "--kqml-port", str(free_port()), *files],

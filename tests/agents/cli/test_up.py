@@ -5,6 +5,7 @@ from __future__ import annotations
 import json
 import os
 import re
+import shutil
 import signal
 import subprocess
 import sys
@@ -36,10 +37,11 @@ def alive(pid: int) -> bool:
 class Up:
     """A running ``roomsense up`` whose output is collected line by line."""
 
-    def __init__(self, tmp_path: Path, *extra: str) -> None:
+    def __init__(self, tmp_path: Path, *extra: str, web: bool = False) -> None:
         self.lines: list[str] = []
         self.endpoint = f"tcp/127.0.0.1:{free_port()}"
         ports = ["--listen", self.endpoint, "--kqml-port", str(free_port())]
+        ports += ["--web-port", "0"] if web else ["--no-web"]  # the page on a free port, or none
         files = ["--db", f"sqlite:///{tmp_path}/history.sqlite3", "--log-dir", str(tmp_path / "log")]
         self.process = subprocess.Popen(
             [sys.executable, "-m", "roomsense.agents", "up", str(DEPLOYMENT), *ports, *files, *extra],
@@ -85,7 +87,7 @@ def query(up: Up, *words: str) -> list[dict]:
 
 
 def test_up_runs_the_room_prints_events_and_leaves_nothing_behind(tmp_path: Path) -> None:
-    up = Up(tmp_path, "--duration", "8")
+    up = Up(tmp_path, "--duration", "8", web=True)
     assert wait_for(lambda: up.saw("object-appeared")), up.output()
     [state] = query(up, "object", "stand")
     assert state["key"] == "lab/smart-room/objects/stand/state" and state["value"]["pose"]["object"] == "stand"
@@ -94,7 +96,9 @@ def test_up_runs_the_room_prints_events_and_leaves_nothing_behind(tmp_path: Path
     assert up.process.wait(60) == 0, up.output()
     up.reader.join(5)
     children = up.children()
-    assert {"context", "history", "object-stand", "object-tv", "object-board-1", "object-board-2"} <= set(children)
+    agents = {"context", "history", "object-stand", "object-tv", "object-board-1", "object-board-2", "web"}
+    assert agents <= set(children)
+    assert up.saw("[up] the live map and time travel: http://127.0.0.1:"), up.output()
     assert up.saw("object-appeared"), up.output()
     assert up.saw("zone-entered") or up.saw("facing-began"), "context events from the context agent"
     event_line = next(line for line in up.lines if "object-appeared" in line)
@@ -125,3 +129,23 @@ def test_no_child_outlives_up(tmp_path: Path, signum: int) -> None:
         if up.process.poll() is None:
             up.process.kill()
             up.process.wait(10)
+
+
+def test_the_logs_go_to_the_deployments_own_var_whatever_folder_up_runs_in(tmp_path: Path) -> None:
+    # Two rooms started from one folder must not write one var/log/context.log.
+    copy = tmp_path / "rooms" / "smart-room"
+    shutil.copytree(DEPLOYMENT, copy, ignore=shutil.ignore_patterns("var"))
+    elsewhere = tmp_path / "elsewhere"
+    elsewhere.mkdir()
+    ports = ["--listen", f"tcp/127.0.0.1:{free_port()}", "--kqml-port", str(free_port()), "--no-web"]
+    done = subprocess.run(
+        [sys.executable, "-m", "roomsense.agents", "up", str(copy), *ports, "--duration", "3", "--quiet"],
+        cwd=elsewhere,
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
+    assert done.returncode == 0, done.stdout + done.stderr
+    assert f"[up] logs in {copy / 'var' / 'log'}/" in done.stdout
+    assert (copy / "var" / "log" / "context.log").exists() and (copy / "var" / "history.sqlite3").exists()
+    assert not (elsewhere / "var").exists()

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 from collections.abc import Callable
 from functools import partial
 from typing import Any
@@ -12,7 +13,7 @@ from roomsense.agents.context.agent import ContextAgent
 from roomsense.agents.runtime import put_message, reply_json, stamp
 from roomsense.protocol import codec
 from roomsense.protocol.deployment import Deployment
-from roomsense.protocol.messages import ContextEvent, Occupancy, PlayerEntered, TileOccupancy
+from roomsense.protocol.messages import ContextEvent, Occupancy, PlayerEntered, TileOccupancy, ZoneEntered, ZoneLeft
 
 from ...support import replies
 
@@ -59,6 +60,69 @@ def test_plain_client_queries_the_context(
         assert "unknown object 'zz'" in get_json(client, f"{prefix}/context/objects/zz")["error-reply"]["error"]
         assert "unknown context key" in get_json(client, f"{prefix}/context/bogus")["error-reply"]["error"]
         assert agent.garbage.total == 0
+
+
+def test_a_wildcard_get_answers_one_reply_per_key_as_a_storage_does(
+    deployment: Deployment, sessions: Callable[[], zenoh.Session], scripted: Callable[..., Any], wait: Any
+) -> None:
+    client = sessions()
+    prefix = deployment.keys.prefix
+    with ContextAgent(deployment).start(sessions()):
+        a, b = scripted("a"), scripted("b")
+        a.place(100.0, 100.0, heading=0.0)
+        b.place(150.0, 100.0, heading=180.0)
+        wait(lambda: len(get_json(client, f"{prefix}/context/objects")) == 2, what="two objects")
+
+        def every(key: str) -> dict[str, Any]:
+            found = client.get(key, timeout=5.0, consolidation=zenoh.ConsolidationMode.NONE)
+            answers = [reply.ok for reply in found]
+            assert all(sample is not None for sample in answers), key
+            head = f"{prefix}/context/"
+            return {str(s.key_expr).removeprefix(head): json.loads(s.payload.to_bytes()) for s in answers}
+
+        everything = every(f"{prefix}/context/**")
+        assert set(everything) == {
+            "objects", "objects/a", "objects/b", "zones", "zones/audience", "zones/stage",
+            "near", "facing", "tiles", "terminals", "stats",
+        }  # fmt: skip
+        assert everything["objects/a"]["pose"]["x"] == 100.0 and everything["zones/stage"]["objects"] == ["a", "b"]
+        assert set(every(f"{prefix}/context/objects/*")) == {"objects/a", "objects/b"}
+        top = {"objects", "zones", "near", "facing", "tiles", "terminals", "stats"}
+        assert set(every(f"{prefix}/context/*")) == top
+
+
+def test_a_clean_stop_ends_every_relation_and_the_next_context_begins_them_again(
+    deployment: Deployment, sessions: Callable[[], zenoh.Session], scripted: Callable[..., Any], wait: Any
+) -> None:
+    # So the history counts no time in a zone while no context ran, and counts again from the restart.
+    listener = sessions()
+    received: list[Any] = []
+    subscriber = listener.declare_subscriber(
+        deployment.keys.context_events(), lambda s: received.append(codec.decode(s.payload.to_bytes(), ContextEvent))
+    )
+    client = sessions()
+    prefix = deployment.keys.prefix
+    try:
+        with ContextAgent(deployment).start(sessions()):
+            a, b = scripted("a"), scripted("b")
+            a.place(100.0, 100.0, heading=0.0)
+            b.place(150.0, 100.0, heading=180.0)
+            wait(lambda: len(get_json(client, f"{prefix}/context/near")) == 1, what="a near b")
+            wait(lambda: len(get_json(client, f"{prefix}/context/facing")) >= 2, what="a and b facing")
+            received.clear()
+        wait(lambda: sum(isinstance(e, ZoneLeft) for e in received) >= 2, what="zones ended at the stop")
+        kinds = sorted((e.__struct_config__.tag, e.object) for e in received)
+        assert ("zone-left", "a") in kinds and ("zone-left", "b") in kinds
+        assert ("proximity-ended", "a") in kinds and ("facing-ended", "a") in kinds and ("facing-ended", "b") in kinds
+        received.clear()
+        with ContextAgent(deployment).start(sessions()) as again:
+            again.rebuild()
+            wait(lambda: any(isinstance(e, ZoneEntered) for e in received), what="zones announced")
+            began = {(e.__struct_config__.tag, e.object) for e in received}
+            assert {("zone-entered", "a"), ("zone-entered", "b"), ("proximity-began", "a")} <= began
+            assert ("facing-began", "a") in began and ("facing-began", "b") in began
+    finally:
+        subscriber.undeclare()
 
 
 def test_derived_events_are_published_in_order(

@@ -85,9 +85,13 @@ def test_two_children_and_an_unregistered_tag(
     ):
         wait_for(lambda: len(events.snapshot()) >= 3, what="three players")
         replies = list(zenoh_client.get(deployment.keys.floor("*", "state"), timeout=5.0))
-    players = {(e.object, e.tile) for e in events.snapshot() if isinstance(e, PlayerEntered)}
-    assert players == {("amira", 2), ("omar", 4), ("tag-00000000FF", 6)}
-    assert not [e for e in events.snapshot() if isinstance(e, PlayerLeft)]
+        while_running = events.snapshot()
+        players = {(e.object, e.tile) for e in while_running if isinstance(e, PlayerEntered)}
+        assert players == {("amira", 2), ("omar", 4), ("tag-00000000FF", 6)}
+        assert not [e for e in while_running if isinstance(e, PlayerLeft)]
+    # A clean stop: everyone leaves the floor then, so no tile counts the time the floor is off.
+    wait_for(lambda: len(events.snapshot()) >= 6, what="everyone leaving at the stop")
+    assert {(e.object, e.tile) for e in events.snapshot() if isinstance(e, PlayerLeft)} == players
     (reply,) = replies
     assert str(reply.ok.key_expr) == "school/test/floor/f1/state"
     state = reply.ok.payload.to_string()
@@ -142,7 +146,7 @@ def test_an_unplugged_master_makes_no_player_leave(
         simulated.start()
         world.place(AMIRA, 4)
         wait_for(lambda: len(events.snapshot()) >= 3, what="the step after the replug")
-    got = [(type(e).__name__, e.tile) for e in events.snapshot()]
+        got = [(type(e).__name__, e.tile) for e in events.snapshot()]
     assert got == [("PlayerEntered", 3), ("PlayerLeft", 3), ("PlayerEntered", 4)]
 
 

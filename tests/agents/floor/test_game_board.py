@@ -1,13 +1,11 @@
-"""The example game board: plain Zenoh subscriptions in, the board over HTTP with server-sent events out."""
+"""The example game board's terminal view: plain Zenoh subscriptions in, the board with the children's names out.
+
+(In the browser the board is the web app's floor view: tests/agents/web/test_floor_board.py.)"""
 
 from __future__ import annotations
 
-import http.client
 import importlib.util
-import json
-import threading
 from collections.abc import Callable
-from http.server import ThreadingHTTPServer
 from pathlib import Path
 from types import ModuleType
 
@@ -17,6 +15,7 @@ from roomsense.agents.floor.agent import find_floor
 from roomsense.agents.floor.sim import FloorWorld
 from roomsense.protocol.deployment import Deployment
 
+from ...support.waiting import eventually
 from .floorkit import AMIRA, OMAR, running_floor
 
 EXAMPLE = Path(__file__).resolve().parents[3] / "examples" / "game_board.py"
@@ -30,15 +29,6 @@ def load_example() -> ModuleType:
     return module
 
 
-def read_sse_until(response: http.client.HTTPResponse, wanted: str) -> dict[str, object]:
-    while True:
-        line = response.readline().decode()
-        if not line:
-            raise AssertionError("the event stream ended")
-        if line.startswith("data: ") and wanted in line:
-            return json.loads(line[6:])
-
-
 def test_names_appear_on_their_tiles(fast_floor: Callable[..., Deployment], zenoh_client: zenoh.Session) -> None:
     game_board = load_example()
     deployment = fast_floor(error_rate=0.0)
@@ -47,33 +37,14 @@ def test_names_appear_on_their_tiles(fast_floor: Callable[..., Deployment], zeno
     world.place(AMIRA, 4)
     world.place(OMAR, 6)
     board = game_board.Board(floor, game_board.player_names(deployment, floor, None))
-    stop = threading.Event()
-    server = ThreadingHTTPServer(("127.0.0.1", 0), game_board.make_handler(board, stop))
-    server.daemon_threads = True
-    threading.Thread(target=server.serve_forever, daemon=True).start()
-    try:
-        with (
-            zenoh_client.declare_subscriber(deployment.keys.floor_occupancy(floor.id), board.on_occupancy),
-            zenoh_client.declare_subscriber(deployment.keys.floor_events(floor.id), board.on_event),
-            running_floor(deployment, world),
-        ):
-            connection = http.client.HTTPConnection("127.0.0.1", server.server_address[1], timeout=10)
-            connection.request("GET", "/events")
-            response = connection.getresponse()
-            assert response.getheader("Content-Type") == "text/event-stream"
-            state = read_sse_until(response, "Omar")
-            assert state["names"] == {"4": ["Amira"], "6": ["Omar"]}
-            assert state["columns"] == 3 and state["tiles"] == 6
-            world.place(AMIRA, 5)
-            state = read_sse_until(response, '"5": ["Amira"]')
-            assert state["names"] == {"5": ["Amira"], "6": ["Omar"]}
-            connection.close()
-            page = http.client.HTTPConnection("127.0.0.1", server.server_address[1], timeout=10)
-            page.request("GET", "/")
-            assert b"EventSource" in page.getresponse().read()
-        assert "Amira stepped on tile 5" in board.state()["recent"]
-        assert "Omar" in board.render_text()
-    finally:
-        stop.set()
-        server.shutdown()
-        server.server_close()
+    with (
+        zenoh_client.declare_subscriber(deployment.keys.floor_occupancy(floor.id), board.on_occupancy),
+        zenoh_client.declare_subscriber(deployment.keys.floor_events(floor.id), board.on_event),
+        running_floor(deployment, world),
+    ):
+        assert eventually(lambda: board.state()["names"] == {"4": ["Amira"], "6": ["Omar"]}), board.state()
+        assert board.state()["columns"] == 3 and board.state()["tiles"] == 6
+        world.place(AMIRA, 5)
+        assert eventually(lambda: board.state()["names"] == {"5": ["Amira"], "6": ["Omar"]}), board.state()
+    assert "Amira stepped on tile 5" in board.state()["recent"]
+    assert "Omar" in board.render_text()

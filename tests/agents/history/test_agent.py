@@ -64,6 +64,18 @@ def test_every_stream_is_stored_and_queryable(
         assert "not a time" in bad["error-reply"]["error"]
         unknown = get_json(client, f"{keys.prefix}/history/nope")
         assert "unknown history key 'nope'" in unknown["error-reply"]["error"]
+        nobody = get_json(client, f"{keys.prefix}/history/objects/stnad/trajectory")["error-reply"]["error"]
+        assert "unknown object 'stnad': no rows of it here (known: " in nobody and "a" in nobody
+
+        # A wildcard get is answered as a Zenoh storage answers it: one reply per key it matches, on that key.
+        found = list(client.get(f"{keys.prefix}/history/**", timeout=10.0, consolidation=zenoh.ConsolidationMode.NONE))
+        answered = {str(reply.ok.key_expr).removeprefix(f"{keys.prefix}/history/") for reply in found if reply.ok}
+        assert {"objects", "stats", "objects/a/trajectory", "objects/a/events", "objects/a/zones"} <= answered
+        assert "zones/stage/objects" in answered and not [reply for reply in found if reply.err]
+        per_object = list(client.get(f"{keys.prefix}/history/objects/*/zones", timeout=10.0))
+        assert {str(reply.ok.key_expr) for reply in per_object if reply.ok} == {
+            f"{keys.prefix}/history/objects/a/zones"
+        }
 
 
 def test_duplicates_and_garbage_are_counted(

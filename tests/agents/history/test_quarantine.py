@@ -133,6 +133,7 @@ valid_poses = st.builds(
     sigma_xy=finite,
     estimator=texts,
     payload=payloads,
+    room=st.sampled_from(["", "east", "west"]),
 )
 valid_events = st.builds(
     EventRow,
@@ -145,6 +146,7 @@ valid_events = st.builds(
     t_arr=finite,
     ref=st.one_of(st.none(), texts),
     payload=payloads,
+    room=st.sampled_from(["", "east", "west"]),
 )
 bad_values = {
     "seq": st.one_of(
@@ -158,6 +160,7 @@ bad_values = {
     "x": st.one_of(st.sampled_from([math.nan, math.inf]), st.none(), st.binary(max_size=2)),
     "object": st.one_of(st.just(""), st.just("a\x00b"), st.just("\ud800"), st.none(), st.integers()),
     "payload": st.one_of(st.text(max_size=5), st.none(), st.lists(st.integers(), max_size=2)),
+    "room": st.one_of(st.just("a\x00b"), st.just("\ud800"), st.none(), st.integers()),
 }
 
 
@@ -189,14 +192,17 @@ def batches(draw: Any) -> list[list[tuple[bool, object]]]:
 
 
 def key(row: PoseRow | EventRow) -> tuple[Any, ...]:
+    """What a row is unique on: an object's rows whatever their room, context and floor events per room."""
     if type(row) is PoseRow:
         return ("pose", row.object, row.seq)
-    return ("event", row.stream, row.source, row.object, row.seq)
+    return ("event", row.stream, row.source, row.object, row.seq, "" if row.stream == "object" else row.room)
 
 
 def stored_keys(backend: SqliteBackend) -> list[tuple[Any, ...]]:
     poses = backend._rows("SELECT 'pose', object, seq FROM poses")
-    events = backend._rows("SELECT 'event', stream, source, object, seq FROM events")
+    events = backend._rows(
+        "SELECT 'event', stream, source, object, seq, CASE WHEN stream = 'object' THEN '' ELSE room END FROM events"
+    )
     return sorted(map(tuple, poses + events), key=repr)
 
 
@@ -224,9 +230,9 @@ def test_every_valid_row_is_stored_once_and_every_invalid_one_quarantined(
         for row in first.values():  # stored as given
             if type(row) is PoseRow:
                 stored = backend._rows(
-                    "SELECT payload, x, heading FROM poses WHERE object = ? AND seq = ?", (row.object, row.seq)
+                    "SELECT payload, x, heading, room FROM poses WHERE object = ? AND seq = ?", (row.object, row.seq)
                 )
-                assert stored == [(row.payload, row.x, row.heading)]
+                assert stored == [(row.payload, row.x, row.heading, row.room)]
     finally:
         store.close()
         backend.close()

@@ -120,8 +120,8 @@ def test_trajectory_formats(sqlite_backend: SqliteBackend) -> None:
     sqlite_backend.write(rows_of(*poses))
     queries = HistoryQueries(sqlite_backend)
     rows = msgspec.json.decode(queries.answer(["objects", "a", "trajectory"], {"from": "1010", "to": "1019.5"}))
-    assert rows["count"] == 10 and rows["fields"] == ["t", "x", "y", "heading", "seq"]
-    assert rows["rows"][0] == [1010.0, 10.0, 0.0, 90.0, 10]
+    assert rows["count"] == 10 and rows["fields"] == ["t", "x", "y", "heading", "seq", "room"]
+    assert rows["rows"][0] == [1010.0, 10.0, 0.0, 90.0, 10, ""]  # rows stored without their room: ""
     columns = msgspec.json.decode(
         queries.answer(["objects", "a", "trajectory"], {"_time": "[1090..]", "format": "columns"})
     )

@@ -191,8 +191,9 @@ def deployment_examples(path: Path) -> list[Example]:
     where = str(path.relative_to(ROOT))
     found: list[Example] = []
     for table, spec in _toml_specs(tomllib.loads(text), ()):
-        assert table[0] in TABLE_KINDS, f"{where}: a spec under {'.'.join(table)}, a table of no device kind"
-        found.append(Example(f"{where}: {'.'.join(table)}.spec", spec, TABLE_KINDS[table[0]]))
+        kind = table[2:] if table[:1] == ("rooms",) else table  # a building's rooms hold the same tables
+        assert kind[0] in TABLE_KINDS, f"{where}: a spec under {'.'.join(table)}, a table of no device kind"
+        found.append(Example(f"{where}: {'.'.join(table)}.spec", spec, TABLE_KINDS[kind[0]]))
     for number, line in enumerate(text.splitlines(), 1):
         _, hash_sign, comment = line.partition("#")
         if hash_sign:
