@@ -264,10 +264,10 @@ def identities(building: Building, security: SecurityConfig) -> tuple[Identity, 
         ),
         "the building's context",
     )
-    for room in (*(r.id for r in building.rooms), b):  # a room's page and the building's read all, say they run
+    for page in (*(r.id for r in building.rooms), b):  # a room's page and the building's read all, say they run
         add(
-            Identity(identity_name("web", "", room), "web", room, (Grant(TOKEN, (f"{s}/{room}/agents/web/*",)),)),
-            f"the page of {room}",
+            Identity(identity_name("web", "", page), "web", page, (Grant(TOKEN, (f"{s}/{page}/agents/web/*",)),)),
+            f"the page of {page}",
         )
     for app in security.apps:
         add(Identity(app_identity(app), "app", b), f"app {app}")
