@@ -112,14 +112,21 @@ def _latencies(arrivals: list[float], payloads: list[bytes], warmup_s: float) ->
 # ---------------------------------------------------------------- raw zenoh
 
 
-def zenoh_publisher(endpoint: str, rate: float, seconds: float, start, ready, results) -> None:  # type: ignore[no-untyped-def]
+def _link(endpoint: str, peer: bool, *, listening: bool) -> dict[str, object]:
+    """A client of the router on ``endpoint``; or (``peer``) a peer that listens there or connects to it straight."""
+    if not peer:
+        return {"connect": [endpoint]}
+    return {"mode": "peer", "listen": [endpoint]} if listening else {"mode": "peer", "connect": [endpoint]}
+
+
+def zenoh_publisher(endpoint: str, rate: float, seconds: float, start, ready, results, peer: bool = False) -> None:  # type: ignore[no-untyped-def]
     import zenoh
 
     from roomsense.agents.runtime import open_session
 
     encoder = msgspec.json.Encoder()
     poses = pose_payloads(OBJECTS)
-    with open_session(connect=[endpoint]) as session:
+    with open_session(**_link(endpoint, peer, listening=False)) as session:
         publishers = [
             session.declare_publisher(key, congestion_control=zenoh.CongestionControl.BLOCK) for key, _ in poses
         ]
@@ -139,7 +146,7 @@ def zenoh_publisher(endpoint: str, rate: float, seconds: float, start, ready, re
     results.put(("publisher", sent))
 
 
-def zenoh_subscriber(endpoint: str, warmup_s: float, stop, ready, results) -> None:  # type: ignore[no-untyped-def]
+def zenoh_subscriber(endpoint: str, warmup_s: float, stop, ready, results, peer: bool = False) -> None:  # type: ignore[no-untyped-def]
     from roomsense.agents.runtime import open_session
 
     arrivals: list[float] = []
@@ -150,7 +157,7 @@ def zenoh_subscriber(endpoint: str, warmup_s: float, stop, ready, results) -> No
         arrivals.append(now())
         payloads.append(sample.payload.to_bytes())
 
-    with open_session(connect=[endpoint]) as session:
+    with open_session(**_link(endpoint, peer, listening=True)) as session:
         sub = session.declare_subscriber(f"{PREFIX}/objects/*/pose", on_sample)
         ready.put("subscriber")
         stop.wait()
@@ -161,7 +168,7 @@ def zenoh_subscriber(endpoint: str, warmup_s: float, stop, ready, results) -> No
 # ---------------------------------------------------------------- roomsense's own path
 
 
-def roomsense_publisher(endpoint: str, rate: float, seconds: float, start, ready, results) -> None:  # type: ignore[no-untyped-def]
+def roomsense_publisher(endpoint: str, rate: float, seconds: float, start, ready, results, peer: bool = False) -> None:  # type: ignore[no-untyped-def]
     """Object agents as ``roomsense agent object`` runs them: scan, estimate, publish, in turn at ``rate``."""
     from roomsense.agents.object.agent import ObjectAgent
     from roomsense.agents.object.estimation import make_estimator
@@ -172,7 +179,7 @@ def roomsense_publisher(endpoint: str, rate: float, seconds: float, start, ready
     deployment = load_deployment(DEPLOYMENT)
     objects = bench_objects(deployment, 0, OBJECTS)
     deployment = msgspec.structs.replace(deployment, objects=tuple(objects))
-    with open_session(deployment, connect=[endpoint]) as session:
+    with open_session(deployment, **_link(endpoint, peer, listening=False)) as session:
         agents = [
             (
                 ObjectAgent(deployment, obj, make_estimator(deployment, obj, "rigid"), keepalive_s=0.0).start(session),
@@ -284,9 +291,13 @@ def measure(bus: str, rate: float, seconds: float, warmup_s: float, where) -> di
     if bus == "mosquitto":
         sub = ctx.Process(target=mqtt_subscriber, args=(where, warmup_s, stop, ready, heard))
         pub = ctx.Process(target=mqtt_publisher, args=(where, rate, seconds, start, ready, published))
-    elif bus == "zenoh":
-        sub = ctx.Process(target=zenoh_subscriber, args=(where, warmup_s, stop, ready, heard))
-        pub = ctx.Process(target=zenoh_publisher, args=(where, rate, seconds, start, ready, published))
+    elif bus in ("zenoh", "zenoh-p2p"):
+        peer = bus == "zenoh-p2p"
+        sub = ctx.Process(target=zenoh_subscriber, args=(where, warmup_s, stop, ready, heard, peer))
+        pub = ctx.Process(target=zenoh_publisher, args=(where, rate, seconds, start, ready, published, peer))
+    elif bus == "roomsense-p2p":
+        sub = ctx.Process(target=zenoh_subscriber, args=(where, warmup_s, stop, ready, heard, True))
+        pub = ctx.Process(target=roomsense_publisher, args=(where, rate, seconds, start, ready, published, True))
     else:
         sub = ctx.Process(target=subscriber, args=(["w00"], where, PREFIX, warmup_s, stop, ready, heard))
         pub = ctx.Process(target=roomsense_publisher, args=(where, rate, seconds, start, ready, published))
@@ -321,6 +332,7 @@ def main() -> int:
     parser.add_argument("--seconds", type=float, default=6.0, help="length of each run (default 6)")
     parser.add_argument("--warmup", type=float, default=1.0, help="seconds discarded at the start of a run")
     parser.add_argument("--repeat", type=int, default=1, help="runs per bus and rate, alternating; medians shown")
+    parser.add_argument("--p2p", action="store_true", help="also peer to peer, no router (the lever of a direct link)")
     parser.add_argument("--quick", action="store_true", help="1,000/s and full speed, 1.5 s runs")
     args = parser.parse_args()
     if args.quick:
@@ -337,16 +349,20 @@ def main() -> int:
         if broker is None:
             print("# mosquitto not found: its rows are skipped (apt-get install mosquitto; pip install paho-mqtt)")
         buses = (["mosquitto"] if broker is not None else []) + ["zenoh", "roomsense"]
+        if args.p2p:
+            buses += ["zenoh-p2p", "roomsense-p2p"]
         endpoint = f"tcp/127.0.0.1:{free_port()}"
         try:
             with open_router(listen=[endpoint]):
-                header = f"{'rate':>7} {'bus':>10} {'sent/s':>8} {'loss %':>7} {'p50 ms':>7} {'p99 ms':>7}"
+                header = f"{'rate':>7} {'bus':>13} {'sent/s':>8} {'loss %':>7} {'p50 ms':>7} {'p99 ms':>7}"
                 print(f"{header} {'p50/zenoh':>9} {'p50/mqtt':>8}")
                 for rate in rates:
                     runs: dict[str, list[dict[str, float]]] = {bus: [] for bus in buses}
                     for _ in range(args.repeat):
                         for bus in buses:
                             where = broker[1] if bus == "mosquitto" and broker else endpoint
+                            if bus.endswith("-p2p"):  # no router: the subscriber listens, the publisher connects
+                                where = f"tcp/127.0.0.1:{free_port()}"
                             runs[bus].append(measure(bus, rate, args.seconds, args.warmup, where))
                     rows = {bus: {k: statistics.median(r[k] for r in rs) for k in rs[0]} for bus, rs in runs.items()}
                     label = "max" if rate == MAX_RATE else f"{rate:g}"
@@ -354,7 +370,7 @@ def main() -> int:
                         vs_zenoh = row["p50"] / rows["zenoh"]["p50"]
                         vs_mqtt = row["p50"] / rows["mosquitto"]["p50"] if "mosquitto" in rows else float("nan")
                         print(
-                            f"{label:>7} {bus:>10} {row['rate']:>8.0f} {100 * row['loss']:>7.2f} {row['p50']:>7.3f}"
+                            f"{label:>7} {bus:>13} {row['rate']:>8.0f} {100 * row['loss']:>7.2f} {row['p50']:>7.3f}"
                             f" {row['p99']:>7.3f} {vs_zenoh:>9.2f} {vs_mqtt:>8.2f}",
                             flush=True,
                         )
