@@ -18,7 +18,7 @@ import zenoh
 from roomsense.agents.runtime import GarbageCounter
 from roomsense.protocol.keys import Keys
 from roomsense.protocol.messages import ObjectEvent, Pose
-from roomsense.protocol.validation import Admission, SampleRefused, reasons, source_id
+from roomsense.protocol.validation import Admission
 
 from .intake import TOKEN_KINDS
 from .state import BuildingState
@@ -114,24 +114,15 @@ def restore(
 
 def _admitted(snapshot: Snapshot, admission: Admission, garbage: GarbageCounter, now: float) -> bool:
     """Whether a state reply counts; its refused messages are dropped from it (and counted)."""
-    object_id = snapshot.object
-    key = snapshot.key
-    try:
-        if not admission.sources.alive(object_id):
-            raise SampleRefused(reasons.NO_AGENT, f"a state reply for {object_id!r}, whose agent's token is not live")
-        if snapshot.pose is not None:
-            admission.replayed(object_id, snapshot.pose, now, replier=snapshot.replier)
-    except SampleRefused as refused:
-        garbage.count(key, refused.reason, str(refused))
+    kept = admission.state_reply(
+        snapshot.object,
+        snapshot.pose,
+        snapshot.messages,
+        now,
+        replier=snapshot.replier,
+        refused=lambda refusal: garbage.count(snapshot.key, refusal.reason, str(refusal)),
+    )
+    if kept is None:
         return False
-    kept: list[Pose | ObjectEvent] = []
-    for message in snapshot.messages:
-        try:
-            admission.replayed(object_id, message, now, replier=snapshot.replier)
-        except SampleRefused as refused:
-            garbage.count(key, refused.reason, str(refused))
-            continue
-        kept.append(message)
     snapshot.messages = kept
-    admission.sources.bind(object_id, source_id(snapshot.replier), now)
     return True

@@ -24,7 +24,7 @@ from roomsense.agents.runtime import GarbageCounter
 from roomsense.protocol.errors import KeyExprError
 from roomsense.protocol.keys import Keys
 from roomsense.protocol.messages import ObjectEntering, ObjectEvent, ObjectLeaving, Occupancy, Pose
-from roomsense.protocol.validation import Admission, SampleRefused, reasons, source_id
+from roomsense.protocol.validation import Admission
 
 from .state import ContextState
 
@@ -160,23 +160,15 @@ def _state_key(keys: Keys, object_id: str) -> str:
 
 def _admitted(snapshot: StateSnapshot, admission: Admission, key: str, garbage: GarbageCounter, now: float) -> bool:
     """Whether a state reply counts; its refused messages are dropped from it (and counted)."""
-    object_id = snapshot.object
-    try:
-        if not admission.sources.alive(object_id):
-            raise SampleRefused(reasons.NO_AGENT, f"a state reply for {object_id!r}, whose agent's token is not live")
-        if snapshot.pose is not None:
-            admission.replayed(object_id, snapshot.pose, now, replier=snapshot.replier)
-    except SampleRefused as refused:
-        garbage.count(key, refused.reason, str(refused))
+    kept = admission.state_reply(
+        snapshot.object,
+        snapshot.pose,
+        snapshot.messages,
+        now,
+        replier=snapshot.replier,
+        refused=lambda refusal: garbage.count(key, refusal.reason, str(refusal)),
+    )
+    if kept is None:
         return False
-    kept: list[Pose | ObjectEvent] = []
-    for message in snapshot.messages:
-        try:
-            admission.replayed(object_id, message, now, replier=snapshot.replier)
-        except SampleRefused as refused:
-            garbage.count(key, refused.reason, str(refused))
-            continue
-        kept.append(message)
     snapshot.messages = kept
-    admission.sources.bind(object_id, source_id(snapshot.replier), now)
     return True

@@ -25,6 +25,7 @@ from __future__ import annotations
 
 import re
 from collections import deque
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from typing import Any, NamedTuple
 
@@ -309,6 +310,39 @@ class Admission:
         bound = self.sources.source_of(object_id)
         if bound and bound != answering:
             raise SampleRefused(reasons.SPOOFED, f"{answering} answered for {object_id!r}, which {bound} speaks for")
+
+    def state_reply(
+        self,
+        object_id: str,
+        pose: Any,
+        messages: Sequence[Any],
+        now: float,
+        *,
+        replier: str | None,
+        refused: Callable[[SampleRefused], None],
+    ) -> list[Any] | None:
+        """A whole state reply of ``object_id`` from ``replier`` (its latest pose and its ring's messages): the
+        messages that count, or ``None`` when the reply does not count at all. Each refusal goes to ``refused``;
+        an accepted reply binds the replier's session to the object."""
+        try:
+            if not self.sources.alive(object_id):
+                why = f"a state reply for {object_id!r}, whose agent's token is not live"
+                raise SampleRefused(reasons.NO_AGENT, why)
+            if pose is not None:
+                self.replayed(object_id, pose, now, replier=replier)
+        except SampleRefused as refusal:
+            refused(refusal)
+            return None
+        kept: list[Any] = []
+        for message in messages:
+            try:
+                self.replayed(object_id, message, now, replier=replier)
+            except SampleRefused as refusal:
+                refused(refusal)
+                continue
+            kept.append(message)
+        self.sources.bind(object_id, source_id(replier), now)
+        return kept
 
     # ---------------------------------------------------------------- stats
 
