@@ -1,4 +1,4 @@
-"""KQML benchmarks: parse+serialize throughput against pykqml, subscription fan-out, ask-one round trip.
+"""KQML benchmarks: parse+serialize against pykqml, fan-out, TRIPS pattern matching, ask-one round trip.
 
 Run by hand: ``.venv/bin/python bench/kqml.py``; ``--quick`` runs the same code at small sizes in a few
 seconds (the test suite does, so the benchmark cannot break unnoticed; its figures mean little).
@@ -23,8 +23,10 @@ from pathlib import Path
 
 from roomsense.kqml.client import KqmlClient
 from roomsense.kqml.memory import MemoryProvider
+from roomsense.kqml.message import Performative
+from roomsense.kqml.patterns import PatternIndex, compile_pattern
 from roomsense.kqml.server import KqmlServer
-from roomsense.kqml.syntax import Parser, encode_line
+from roomsense.kqml.syntax import Parser, encode_line, loads
 
 # ---------------------------------------------------------------- corpus
 
@@ -203,6 +205,67 @@ async def bench_fanout(subscribers: int, changes: int, rounds: int) -> None:
     print(f"  {statistics.median(rates):12,.0f} tells/s delivered   (target >= 20,000)")
 
 
+# ---------------------------------------------------------------- pattern subscriptions
+
+
+def trips_patterns(count: int) -> list[str]:
+    """Subscriptions in the shapes TRIPS modules use: mostly ``&key :content (head . *)``, some by sender or verb."""
+    patterns = []
+    for i in range(count):
+        kind = i % 20
+        if kind < 12:
+            patterns.append(f"(tell &key :content (word-{i} . *))")
+        elif kind < 16:
+            patterns.append(f"(request &key :content (action-{i} . *))")
+        elif kind < 18:
+            patterns.append(f"(tell &key :sender agent-{i % 97})")
+        elif kind == 18:
+            patterns.append(f"(* &key :content (status-{i} *))")
+        else:
+            patterns.append("(tell . *)" if i % 40 == 19 else f"(reply &key :content (done q{i}) :sender *)")
+    return patterns
+
+
+def trips_messages(count: int, patterns: int, seed: int = 2) -> list[Performative]:
+    rng = random.Random(seed)
+    messages = []
+    for n in range(count):
+        i = rng.randrange(2 * patterns)
+        kind = n % 4
+        if kind == 0:
+            text = f'(tell :sender parser :content (word-{i} "w{n}" :lex W::|W {n}|))'
+        elif kind == 1:
+            text = f"(request :sender init :receiver facilitator :content (action-{i} :name m{n}))"
+        elif kind == 2:
+            text = f"(tell :sender agent-{i % 200} :content (utterance {n}))"
+        else:
+            text = f"(reply :sender agent-{i % 50} :receiver asker :content (done q{i}))"
+        messages.append(Performative.from_expr(loads(text)))
+    return messages
+
+
+def bench_patterns(messages: int, patterns: int, rounds: int) -> None:
+    """What the facilitator does per message an agent sends: find the pattern subscribers it matches."""
+    index: PatternIndex[int] = PatternIndex()
+    for i, text in enumerate(trips_patterns(patterns)):
+        index.add(compile_pattern(loads(text)), i)
+    batch = trips_messages(messages, patterns)
+    rates, matched = [], 0
+    for _ in range(rounds):
+        matched = 0
+        started = time.perf_counter()
+        for message in batch:
+            matched += len(
+                index.matching(
+                    message.to_expr, verb=message.name, content=message.get("content"), sender=message.get("sender")
+                )
+            )
+        rates.append(messages / (time.perf_counter() - started))
+    print(f"pattern subscriptions, {messages} messages against {patterns} TRIPS patterns, median of {rounds}:")
+    print(f"  {statistics.median(rates):12,.0f} msg/s matched, {matched / messages:.2f} subscribers per message")
+    print("  (target >= 50,000)")
+
+
 # ---------------------------------------------------------------- round trip
 
 
@@ -234,10 +297,11 @@ class Sizes:
     changes: int
     asks: int
     warmup_asks: int
+    patterns: int
 
 
-FULL = Sizes(messages=10_000, rounds=5, subscribers=500, changes=100, asks=5000, warmup_asks=200)
-QUICK = Sizes(messages=1000, rounds=2, subscribers=50, changes=10, asks=200, warmup_asks=20)
+FULL = Sizes(messages=10_000, rounds=5, subscribers=500, changes=100, asks=5000, warmup_asks=200, patterns=500)
+QUICK = Sizes(messages=1000, rounds=2, subscribers=50, changes=10, asks=200, warmup_asks=20, patterns=50)
 
 
 def main() -> None:
@@ -253,6 +317,7 @@ def main() -> None:
     sizes = QUICK if args.quick else FULL
     bench_language(sizes.messages, sizes.rounds)
     asyncio.run(bench_fanout(sizes.subscribers, sizes.changes, sizes.rounds))
+    bench_patterns(sizes.messages * 5, sizes.patterns, sizes.rounds)
     asyncio.run(bench_round_trip(sizes.asks, sizes.warmup_asks))
 
 

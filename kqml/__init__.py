@@ -22,10 +22,11 @@ from .errors import (
 )
 from .memory import MemoryProvider
 from .message import Performative
+from .patterns import Pattern, PatternIndex, compile_pattern
 from .provider import ContextProvider
 from .reporter import KqmlReporter
 from .server import KqmlServer, KqmlServerThread, ServerConfig
-from .syntax import KString, Parser, Quote, dumps, encode_line, loads, loads_all
+from .syntax import KString, Parser, Quote, SpelledFloat, SpelledInt, dumps, encode_line, loads, loads_all
 
 __all__ = [
     "AuthenticationFailed",
@@ -45,15 +46,20 @@ __all__ = [
     "MessageTooLarge",
     "NestingTooDeep",
     "Parser",
+    "Pattern",
+    "PatternIndex",
     "Performative",
     "ProviderError",
     "Quote",
     "RemoteError",
     "SerializeError",
     "ServerConfig",
+    "SpelledFloat",
+    "SpelledInt",
     "Subscription",
     "TransportError",
     "UnknownPredicate",
+    "compile_pattern",
     "dumps",
     "encode_line",
     "loads",

@@ -3,8 +3,9 @@
 Transport only moves bytes: each connection feeds its bytes to its own incremental
 :class:`~roomsense.kqml.syntax.Parser` and writes whole serialized messages. Safety rules:
 
-* every outgoing message is serialized by this package (never echoed bytes), so a peer only ever
-  receives well-formed KQML;
+* what the server says itself is serialized by this package; a message it passes on between agents
+  is the sender's own bytes as the parser accepted them (well-formed by construction), only the
+  envelope keywords the facilitator sets rewritten, so routing is verbatim;
 * a connection's unsent output is bounded (``send_buffer_limit`` bytes): a subscriber that does
   not read is dropped (logged, counted): its connection is reset, so what it left unread is freed
   at once, in this process and in the kernel, and the others never wait for it;
@@ -183,7 +184,11 @@ class Connection:
     def idle_exempt(self) -> bool:
         """Registered agents and subscribers may stay quiet as long as they like."""
         bridge = self._server.bridge
-        return bool(self.registered) or (bridge is not None and bridge.has_subscriptions(self))
+        return (
+            bool(self.registered)
+            or (bridge is not None and bridge.has_subscriptions(self))
+            or self._server.facilitator.watches(self)
+        )
 
 
 class KqmlServer:
@@ -321,12 +326,12 @@ class KqmlServer:
                 return
             if not data:
                 return
-            for item in parser.feed(data):
+            for item, raw in parser.feed_raw(data):
                 if connection.closed:
                     return
-                await self._handle(connection, item)
+                await self._handle(connection, item, raw)
 
-    async def _handle(self, connection: Connection, item: Any) -> None:
+    async def _handle(self, connection: Connection, item: Any, raw: bytes = b"") -> None:
         if isinstance(item, KqmlSyntaxError):
             self.stats.syntax_errors += 1
             log.debug("syntax error from %s: %s", connection.name, item)
@@ -337,7 +342,7 @@ class KqmlServer:
             return
         self.stats.messages_in += 1
         try:
-            message = Performative.from_expr(item)
+            message = Performative.from_expr(item, raw=raw or None)
         except MalformedMessage as exc:
             self.stats.malformed += 1
             if not connection.authenticated:

@@ -32,6 +32,8 @@ __all__ = [
     "Parser",
     "Quote",
     "Raw",
+    "SpelledFloat",
+    "SpelledInt",
     "Value",
     "dumps",
     "encode_line",
@@ -50,6 +52,30 @@ class KString(str):
 
     def __repr__(self) -> str:
         return f"KString({str.__repr__(self)})"
+
+
+class SpelledInt(int):
+    """An integer read as something other than its plain digits (``+3``, ``007``): written back as read."""
+
+    text: str
+
+    def __repr__(self) -> str:
+        return f"SpelledInt({self.text})"
+
+
+class SpelledFloat(float):
+    """A float read in a spelling Python would not write (``1e3``, ``.5``, ``2.50``): written back as read."""
+
+    text: str
+
+    def __repr__(self) -> str:
+        return f"SpelledFloat({self.text})"
+
+
+def _spelled(value: int | float, text: str) -> Any:
+    spelled: Any = SpelledInt(value) if type(value) is int else SpelledFloat(value)
+    spelled.text = text
+    return spelled
 
 
 class Raw(str):
@@ -71,58 +97,65 @@ Value: TypeAlias = "str | KString | int | float | tuple[Value, ...] | Quote"
 # ---------------------------------------------------------------- lexer
 
 _CTRL = rb"\x00-\x08\x0e-\x1f\x7f"
+_WS = rb"(?:[ \t\n\r\f\v]+|;[^\n]*\n)*"  # whitespace and ``;`` comments (to the end of the line)
+_TOKEN_START = rb"[^ \t\n\r\f\v()\"'`#|,;" + _CTRL + rb"]"
+_TOKEN_CHAR = rb"[^ \t\n\r\f\v()\"'`#|" + _CTRL + rb"]"
+_BAR_SEGMENT = rb"\|[^|]*\|"  # inside bars every byte but '|' is part of the token, spaces included
+_TOKEN = (
+    rb"(?:" + _TOKEN_START + _TOKEN_CHAR + rb"*|" + _BAR_SEGMENT + _TOKEN_CHAR + rb"*)"
+    rb"(?:" + _BAR_SEGMENT + _TOKEN_CHAR + rb"*)*"
+)
 _LEX = re.compile(
-    rb"[ \t\n\r\f\v]*(?:"
+    _WS + rb"(?:"
     rb"(\()"  # 1 open
     rb"|(\))"  # 2 close
-    rb"|([^ \t\n\r\f\v()\"'`#|," + _CTRL + rb"][^ \t\n\r\f\v()\"'`#" + _CTRL + rb"]*)"  # 3 token
+    rb"|(" + _TOKEN + rb")"  # 3 token, |symbol| or a token with |barred| parts
     rb'|"([^"\\]*(?:\\.[^"\\]*)*)"'  # 4 string body
-    rb"|\|([^|\\]*(?:\\.[^|\\]*)*)\|"  # 5 |symbol| body
-    rb'|#([0-9]{1,12})"'  # 6 counted string length
-    rb"|(['`,])"  # 7 quote mark
+    rb'|#([0-9]{1,12})"'  # 5 counted string length (in bytes)
+    rb"|(['`,])"  # 6 quote mark
     rb")",
     re.S,
 )
 _RICH = re.compile(
-    rb"[ \t\n\r\f\v]*([()'`,]"
-    rb"|[^ \t\n\r\f\v()\"'`#|," + _CTRL + rb"][^ \t\n\r\f\v()\"'`#" + _CTRL + rb"]*"
-    rb'|"[^"\\]*(?:\\.[^"\\]*)*"'
-    rb"|\|[^|\\]*(?:\\.[^|\\]*)*\|"
+    _WS + rb"([()'`,]"
+    rb"|" + _TOKEN + rb'|"[^"\\]*(?:\\.[^"\\]*)*"'
     rb"|[^ \t\n\r\f\v])",
     re.S,
 )
+_SKIP_WS = re.compile(_WS)
+_CLOSE_PAREN = re.compile(rb"\)")
 _QUOTE_BYTES = frozenset(b"'`,")
-_SPECIAL = re.compile(rb"[\"|#'`,\\" + _CTRL + rb"]")
+_SPECIAL = re.compile(rb"[\"|#'`,;\\" + _CTRL + rb"]")
 _MISSING = object()
 _ATOM_CACHE: dict[bytes, Any] = {}
 _CACHE_ENTRIES = 65536
-_EXACT_ONLY = frozenset(b"#" + bytes(range(0x20)) + b"\x7f")
+_EXACT_ONLY = frozenset(b"#;" + bytes(range(0x20)) + b"\x7f")
 _CACHE_TOKEN_BYTES = 64
-_NOT_WS = re.compile(rb"[^ \t\n\r\f\v]")
 _HASH_PARTIAL = re.compile(rb"#[0-9]{0,12}")
 _STRING_ESCAPE = re.compile(rb"\\(.)", re.S)
-_BAR_ESCAPE = re.compile(r"\\(x[0-9a-fA-F]{2}|u[0-9a-fA-F]{4}|U[0-9a-fA-F]{8}|.)", re.S)
 _NUMBER = re.compile(r"[+-]?(?:[0-9]+\.?[0-9]*(?:[eE][+-]?[0-9]+)?|\.[0-9]+(?:[eE][+-]?[0-9]+)?)")
 _INTEGER = re.compile(r"[+-]?[0-9]+")
 _NUMBER_START = frozenset(b"0123456789+-.")
-_NON_CONTINUATION = bytes(b for b in range(256) if not 0x80 <= b <= 0xBF)
 
-_SKIP_NORMAL = re.compile(rb'[()"|#]')
+_SKIP_NORMAL = re.compile(rb'[()"|#;]')
 _SKIP_STRING = re.compile(rb'["\\]')
-_SKIP_BAR = re.compile(rb"[|\\]")
-_OPEN, _CLOSE, _DQUOTE, _BAR, _HASH = 0x28, 0x29, 0x22, 0x7C, 0x23
-_SUB_NORMAL, _SUB_STRING, _SUB_BAR, _SUB_COUNTED, _SUB_HASH = range(5)
+_SKIP_BAR = re.compile(rb"[|]")
+_OPEN, _CLOSE, _DQUOTE, _BAR, _HASH, _SEMI = 0x28, 0x29, 0x22, 0x7C, 0x23, 0x3B
+_SUB_NORMAL, _SUB_STRING, _SUB_BAR, _SUB_COUNTED, _SUB_HASH, _SUB_COMMENT = range(6)
+_AFTER_TOKEN = frozenset(b' \t\n\r\f\v()"')  # a ';' after one of these starts a comment
 
 
 def _token_value(raw: bytes) -> Any:
+    """A token's value: a number, or a symbol spelled as written, |bars| included (``|42|`` is no number)."""
     text = raw.decode()
     if raw[0] in _NUMBER_START and _NUMBER.fullmatch(text):
-        return int(text) if _INTEGER.fullmatch(text) else float(text)
+        value = int(text) if _INTEGER.fullmatch(text) else float(text)
+        return value if (str(value) if type(value) is int else repr(value)) == text else _spelled(value, text)
     return text
 
 
 def _atom(token: bytes) -> Any:
-    """The value of one complete token, string or |symbol| from the fast path; _MISSING if it needs the exact parser."""
+    """The value of one complete token or string from the fast path; _MISSING if it needs the exact parser."""
     c = token[0]
     if c == 0x22:
         if len(token) < 2:
@@ -131,36 +164,11 @@ def _atom(token: bytes) -> Any:
         if b"\\" in body:
             body = _STRING_ESCAPE.sub(rb"\1", body)
         return KString(body.decode())
-    if c == 0x7C:
-        if len(token) < 2:
-            return _MISSING
-        text = token[1:-1].decode()
-        return _BAR_ESCAPE.sub(_bar_unescape, text) if "\\" in text else text
-    if c == 0x23 or c < 0x20 or c == 0x7F or c in _QUOTE_BYTES:
-        return _MISSING  # counted strings, bad bytes and quote marks go to the exact parser
+    if c == 0x7C and len(token) < 2:
+        return _MISSING  # an unterminated |
+    if c == 0x23 or c == 0x3B or c < 0x20 or c == 0x7F or c in _QUOTE_BYTES:
+        return _MISSING  # counted strings, comments, bad bytes and quote marks go to the exact parser
     return _token_value(token)
-
-
-def _bar_unescape(match: re.Match[str]) -> str:
-    body = match.group(1)
-    if len(body) > 1:
-        return chr(int(body[1:], 16))
-    return body
-
-
-def _advance_chars(buf: bytes, pos: int, count: int) -> tuple[int, int]:
-    """Move over ``count`` UTF-8 characters from ``pos``; returns (new position, characters still missing)."""
-    n = len(buf)
-    end = pos
-    remaining = count
-    while remaining > 0 and end < n:
-        step_end = min(end + remaining, n)
-        chunk = buf[end:step_end]
-        remaining -= len(chunk) - len(chunk.translate(None, _NON_CONTINUATION))
-        end = step_end
-    while end < n and 0x80 <= buf[end] <= 0xBF:
-        end += 1
-    return end, remaining
 
 
 class Parser:
@@ -175,6 +183,7 @@ class Parser:
         "_buf",
         "_msg_start",
         "_offset",
+        "_raw_head",
         "_skip_count",
         "_skip_depth",
         "_skip_digits",
@@ -201,6 +210,7 @@ class Parser:
         self._buf = b""
         self._stack: list[Any] = []
         self._msg_start = 0
+        self._raw_head = b""
         self._skipping = False
         self._skip_depth = 0
         self._skip_sub = _SUB_NORMAL
@@ -227,6 +237,7 @@ class Parser:
 
     def _start_skip(self, depth: int, sub: int = _SUB_NORMAL, count: int = 0) -> None:
         self._stack = []
+        self._raw_head = b""
         self._skipping = True
         self._skip_depth = depth
         self._skip_sub = sub
@@ -260,15 +271,24 @@ class Parser:
                     self._skip_sub = _SUB_STRING
                 elif c == _BAR:
                     self._skip_sub = _SUB_BAR
+                elif c == _SEMI:
+                    if m.start() == 0 or buf[m.start() - 1] in _AFTER_TOKEN:
+                        self._skip_sub = _SUB_COMMENT
                 else:
                     self._skip_sub = _SUB_HASH
                     self._skip_digits = 0
+            elif sub == _SUB_COMMENT:
+                end = buf.find(b"\n", pos)
+                if end < 0:
+                    return n
+                pos = end + 1
+                self._skip_sub = _SUB_NORMAL
             elif sub in (_SUB_STRING, _SUB_BAR):
                 m = (_SKIP_STRING if sub == _SUB_STRING else _SKIP_BAR).search(buf, pos)
                 if m is None:
                     return n
                 pos = m.end()
-                if buf[m.start()] == 0x5C:
+                if buf[m.start()] == 0x5C:  # only in strings: inside bars a backslash is an ordinary byte
                     self._skip_escape = True
                 else:
                     self._skip_sub = _SUB_NORMAL
@@ -287,7 +307,9 @@ class Parser:
                 else:
                     self._skip_sub = _SUB_NORMAL
             else:
-                pos, self._skip_count = _advance_chars(buf, pos, self._skip_count)
+                take = min(self._skip_count, n - pos)
+                pos += take
+                self._skip_count -= take
                 if self._skip_count == 0:
                     self._skip_sub = _SUB_NORMAL
                     if self._skip_depth <= 0:
@@ -298,6 +320,19 @@ class Parser:
     # ------------------------------------------------------------ parsing
 
     def feed(self, data: bytes) -> list[Any]:
+        return self._feed(data, None)
+
+    def feed_raw(self, data: bytes) -> list[tuple[Any, bytes]]:
+        """Like :meth:`feed`, each item paired with the bytes it was read from (``b""`` for an error).
+
+        A message's bytes run from its ``(`` to its ``)``, exactly as the sender wrote them, so a
+        router can pass a message on verbatim.
+        """
+        raws: dict[int, bytes] = {}
+        items = self._feed(data, raws)
+        return [(item, raws.get(i, b"")) for i, item in enumerate(items)]
+
+    def _feed(self, data: bytes, raws: dict[int, bytes] | None) -> list[Any]:
         out: list[Any] = []
         buf = self._buf + data if self._buf else bytes(data)
         pos = 0
@@ -311,19 +346,19 @@ class Parser:
         stack = self._stack
         limit = self.max_message_bytes
         if not stack:
-            pos = self._fast(buf, pos, out)
+            pos = self._fast(buf, pos, out) if raws is None else self._fast_raw(buf, pos, out, raws)
         match = _LEX.match
         while True:
             m = match(buf, pos)
             if m is None:
-                visible = _NOT_WS.search(buf, pos)
-                p = n if visible is None else visible.start()
+                spaces = _SKIP_WS.match(buf, pos)  # always matches, possibly empty
+                p = spaces.end() if spaces is not None else pos
                 if p >= n:
                     pos = p
                     break
                 c = buf[p]
-                if c in (_DQUOTE, _BAR) or (c == _HASH and _HASH_PARTIAL.fullmatch(buf, p)):
-                    pos = p  # an unterminated string, |symbol| or count: wait for more bytes
+                if c in (_DQUOTE, _BAR, _SEMI) or (c == _HASH and _HASH_PARTIAL.fullmatch(buf, p)):
+                    pos = p  # an unterminated string, |symbol|, comment or count: wait for more bytes
                     break
                 reason = 'bad counted string (want #<digits>")' if c == _HASH else f"unexpected byte 0x{c:02x}"
                 err = KqmlSyntaxError(reason, offset=self._offset + p, excerpt=self._excerpt(buf, p))
@@ -339,8 +374,9 @@ class Parser:
                     out.append(err)
                 continue
             kind = m.lastindex
-            if kind == 3 and m.end() == n:
-                pos = m.start(3)  # a token touching the end of the data may go on in the next chunk
+            if kind == 3 and (m.end() == n or buf[m.end()] == _BAR):
+                # a token touching the end of the data, or an unterminated |part|, may go on in the next chunk
+                pos = m.start(3)
                 break
             pos = m.end()
             if kind == 1:
@@ -404,18 +440,12 @@ class Parser:
                 except UnicodeDecodeError:
                     value = self._fail_value(out, "invalid UTF-8 in string", buf, m.start(4))
             elif kind == 5:
-                try:
-                    text = m.group(5).decode()
-                    value = _BAR_ESCAPE.sub(_bar_unescape, text) if "\\" in text else text
-                except (UnicodeDecodeError, ValueError):
-                    value = self._fail_value(out, "invalid |symbol|", buf, m.start(5))
-            elif kind == 6:
-                count = int(m.group(6))
-                hash_at = m.start(6) - 1
+                count = int(m.group(5))
+                hash_at = m.start(5) - 1
                 if count > limit:
                     out.append(
                         MessageTooLarge(
-                            f"counted string of {count} characters exceeds the {limit}-byte message limit",
+                            f"counted string of {count} bytes exceeds the {limit}-byte message limit",
                             offset=self._offset + hash_at,
                         )
                     )
@@ -425,21 +455,16 @@ class Parser:
                     if self._skipping:
                         break
                     continue
-                end, missing = _advance_chars(buf, pos, count)
-                if missing:
+                end = pos + count
+                if end > n:
                     pos = hash_at
                     break
                 try:
-                    text = buf[pos:end].decode()
-                except UnicodeDecodeError as exc:
-                    if end == n and exc.reason == "unexpected end of data":
-                        pos = hash_at
-                        break
-                    text = None
-                if text is None:
-                    value = self._fail_value(out, "invalid UTF-8 in counted string", buf, hash_at)
-                else:
-                    value = KString(text)
+                    value = KString(buf[pos:end].decode())
+                except UnicodeDecodeError:
+                    value = self._fail_value(
+                        out, f"counted string of {count} bytes is not valid UTF-8 (the count is in bytes)", buf, hash_at
+                    )
                 pos = end
             else:
                 if len(stack) >= self.max_depth:
@@ -450,7 +475,7 @@ class Parser:
                     if self._skipping:
                         break
                     continue
-                stack.append(m.group(7).decode())
+                stack.append(m.group(6).decode())
                 continue
             if value is _BROKEN:
                 if stack:
@@ -473,9 +498,12 @@ class Parser:
                         )
                     )
                 else:
+                    if raws is not None:
+                        raws[len(out)] = self._raw_head + buf[max(0, self._msg_start - self._offset) : pos]
                     out.append(value)
+                self._raw_head = b""
                 if pos < n:
-                    pos = self._fast(buf, pos, out)
+                    pos = self._fast(buf, pos, out) if raws is None else self._fast_raw(buf, pos, out, raws)
             else:
                 out.append(
                     KqmlSyntaxError(
@@ -501,7 +529,13 @@ class Parser:
                     return out
                 self._offset += pos + resume
                 self._buf = b""
-                return out + self.feed(tail[resume:])
+                later: dict[int, bytes] | None = None if raws is None else {}
+                rest = self._feed(tail[resume:], later)
+                if raws is not None and later:
+                    raws.update((len(out) + i, raw) for i, raw in later.items())
+                return out + rest
+        if raws is not None and stack:
+            self._raw_head += buf[max(0, self._msg_start - self._offset) : pos]
         self._offset += pos
         self._buf = tail
         return out
@@ -541,7 +575,50 @@ class Parser:
             budget = min(budget * 2, 1 << 16)
         return pos
 
-    def _build(self, tokens: list[bytes], out: list[Any]) -> int:
+    def _fast_raw(self, buf: bytes, pos: int, out: list[Any], raws: dict[int, bytes]) -> int:
+        """:meth:`_fast`, also noting each message's bytes in ``raws`` (by its index in ``out``)."""
+        n = len(buf)
+        limit = self.max_message_bytes
+        budget = 256
+        while pos < n:
+            end = min(n, pos + limit)
+            special = _SPECIAL.search(buf, pos, end)
+            stop = end if special is None else special.start()
+            if stop > pos:
+                marks: list[int] = []
+                first = len(out)
+                if self._build(_plain_tokens(buf[pos:stop]), out, marks):
+                    ends = [m.end() for m in _CLOSE_PAREN.finditer(buf, pos, stop)]
+                    at = pos
+                    for k, mark in enumerate(marks):
+                        begin = _SKIP_WS.match(buf, at).end()  # type: ignore[union-attr]  # always matches
+                        at = ends[mark - 1]
+                        raws[first + k] = buf[begin:at]
+                    pos = at
+                    continue
+            if special is None or buf[stop] in _EXACT_ONLY:
+                break
+            reach = min(end, stop + budget)
+            next_line = buf.find(b"\n(", stop, reach)
+            window_end = next_line if next_line >= 0 else reach
+            found = list(_RICH.finditer(buf, pos, window_end))
+            tokens = [m.group(1) for m in found]
+            marks = []
+            first = len(out)
+            closes = self._build(tokens, out, marks)
+            if not closes:
+                break
+            close_at = [i for i, token in enumerate(tokens) if token == b")"]
+            begin_token = 0
+            for k, mark in enumerate(marks):
+                last = close_at[mark - 1]
+                raws[first + k] = buf[found[begin_token].start(1) : found[last].end()]
+                begin_token = last + 1
+            pos = found[close_at[closes - 1]].end()
+            budget = min(budget * 2, 1 << 16)
+        return pos
+
+    def _build(self, tokens: list[bytes], out: list[Any], marks: list[int] | None = None) -> int:
         """Append the whole messages ``tokens`` start with to ``out``; returns how many ``)`` tokens they took.
 
         It stops at the first thing that needs care (a token only the exact parser reads, the depth
@@ -573,6 +650,8 @@ class Parser:
                         out.append(value)
                         top = None
                         done = closes
+                        if marks is not None:
+                            marks.append(closes)
                 else:
                     if top is None:
                         break
@@ -656,43 +735,55 @@ def loads(data: bytes | str, **limits: int) -> Any:
 
 # ---------------------------------------------------------------- serializer
 
-_BARE = re.compile(r"[A-Za-z0-9!$%&*+\-./:;<=>?@^_~\[\]{}]+")
-_BAR_SAFE = frozenset("ABCDEFGHIJKLMNOPQRSTUVWXYZabcdefghijklmnopqrstuvwxyz0123456789!$%&*+-./:;<=>?@^_~[]{}")
-_QUOTED_SAFE = re.compile(r"[ -\[\]-~]*")  # printable ASCII without backslash; '"' is escaped
+_PLAIN_SYMBOL = re.compile(_TOKEN_START.decode() + _TOKEN_CHAR.decode() + "*")
+_BARRED_SYMBOL = re.compile(_TOKEN.decode(), re.S)
+_BAR_PARTS = re.compile(r"\|[^|]*\|")
 _SYMBOL_CACHE: dict[str, str] = {}
 _QUOTE_MARKS = frozenset("'`,")
 
 
+def _no_unicode_space(text: str) -> bool:
+    """pykqml and TRIPS split tokens at every Unicode space (``isspace``), not only ASCII ones."""
+    return text.isascii() or not any(ch.isspace() for ch in text)
+
+
 def _symbol_text(name: str) -> str:
+    """A symbol as every KQML reader reads it back: bare, as written with its |bars|, or in bars."""
     text = _SYMBOL_CACHE.get(name)
     if text is not None:
         return text
-    if _BARE.fullmatch(name) and not _NUMBER.fullmatch(name):
+    try:
+        name.encode()
+    except UnicodeEncodeError as exc:
+        raise SerializeError(f"symbol {name!r} holds an unencodable character at index {exc.start}") from None
+    if _PLAIN_SYMBOL.fullmatch(name) and not _NUMBER.fullmatch(name) and _no_unicode_space(name):
         text = name
+    elif "|" in name and _BARRED_SYMBOL.fullmatch(name) and _no_unicode_space(_BAR_PARTS.sub("", name)):
+        text = name  # |foo|, ONT::|TOKEN|, Penn::|:|, ONT::|New York|: kept as written
+    elif "|" not in name:
+        text = "|" + name + "|"  # not a token (a space, a number's spelling, empty): barred, as Lisp writes it
     else:
-        parts = []
-        for ch in name:
-            if ch in _BAR_SAFE:
-                parts.append(ch)
-            else:
-                code = ord(ch)
-                parts.append(
-                    f"\\x{code:02x}" if code < 0x100 else f"\\u{code:04x}" if code < 0x10000 else f"\\U{code:08x}"
-                )
-        text = "|" + "".join(parts) + "|"
+        raise SerializeError(
+            f"symbol {name!r} has an unpaired '|': KQML readers toggle on every bar, so no reader "
+            "would read it back as one symbol; write it with paired bars (e.g. ONT::|a b|) or as a string"
+        )
     if len(name) <= _CACHE_TOKEN_BYTES and len(_SYMBOL_CACHE) < _CACHE_ENTRIES:
         _SYMBOL_CACHE[name] = text
     return text
 
 
 def _string_text(value: str) -> str:
-    if _QUOTED_SAFE.fullmatch(value):
-        return '"' + value.replace('"', '\\"') + '"'
-    try:
-        value.encode()
-    except UnicodeEncodeError as exc:
-        raise SerializeError(f"string holds an unencodable character at index {exc.start}") from None
-    return f'#{len(value)}"{value}'
+    """A quoted string: ``\\`` and ``\"`` escaped, everything else (UTF-8, newlines) as is."""
+    if not value.isascii():
+        try:
+            value.encode()
+        except UnicodeEncodeError as exc:
+            raise SerializeError(f"string holds an unencodable character at index {exc.start}") from None
+    if "\\" in value:
+        value = value.replace("\\", "\\\\")
+    if '"' in value:
+        value = value.replace('"', '\\"')
+    return '"' + value + '"'
 
 
 def _float_text(value: float) -> str:
@@ -731,6 +822,8 @@ def _dump(value: Any) -> str:
         return _string_text(value)
     if kind is Raw:
         return value
+    if kind is SpelledFloat or kind is SpelledInt:
+        return value.text
     if kind is bool:
         return "true" if value else "false"
     if kind is Quote:
@@ -756,10 +849,50 @@ def _dump(value: Any) -> str:
 
 
 def dumps(value: Any) -> str:
-    """The KQML text of ``value``: single spaces, ASCII tokens, no newline outside counted strings."""
+    """The KQML text of ``value``: single spaces, strings always quoted (never counted), UTF-8 as is."""
     return _dump(value)
 
 
 def encode_line(value: Any) -> bytes:
     """One message on the wire: its text, UTF-8, followed by a newline."""
     return (_dump(value) + "\n").encode()
+
+
+def element_spans(raw: bytes) -> tuple[list[tuple[int, int]], int]:
+    """Where the elements of the one list ``raw`` holds lie, and where its closing ``)`` is.
+
+    ``raw`` is a message as :meth:`Parser.feed_raw` returned it (so it is well-formed); each span
+    covers an element from its first byte (a quote mark included) to just after its last.
+    """
+    spans: list[tuple[int, int]] = []
+    depth = 0
+    start = -1
+    pos = 0
+    match = _LEX.match
+    while True:
+        m = match(raw, pos)
+        if m is None:
+            raise KqmlSyntaxError("not one complete message", offset=pos)
+        kind = m.lastindex or 0
+        at = m.start(kind)
+        pos = m.end()
+        if kind == 5:
+            at -= 1  # the group is the count's digits; the element starts at its '#'
+            pos += int(m.group(5))
+        if kind == 1:
+            depth += 1
+            if depth == 2 and start < 0:
+                start = at
+        elif kind == 2:
+            depth -= 1
+            if depth == 0:
+                return spans, at
+            if depth == 1:
+                spans.append((start, pos))
+                start = -1
+        elif depth == 1:
+            if start < 0:
+                start = at
+            if kind != 6:
+                spans.append((start, pos))
+                start = -1

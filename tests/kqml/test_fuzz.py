@@ -92,6 +92,9 @@ class ExactParser(Parser):
     def _fast(self, buf: bytes, pos: int, out: list) -> int:
         return pos
 
+    def _fast_raw(self, buf: bytes, pos: int, out: list, raws: dict) -> int:
+        return pos
+
 
 def test_fast_paths_agree_with_the_exact_parser_on_mutated_streams() -> None:
     rng = random.Random(99)
@@ -100,16 +103,28 @@ def test_fast_paths_agree_with_the_exact_parser_on_mutated_streams() -> None:
             (mutate(rng, rng.choice(SEEDS)) if rng.random() < 0.3 else rng.choice(SEEDS)) + b"\n" for _ in range(40)
         )
         fast, exact = Parser(max_message_bytes=2048, max_depth=24), ExactParser(max_message_bytes=2048, max_depth=24)
+        fast_raw, exact_raw = (
+            Parser(max_message_bytes=2048, max_depth=24),
+            ExactParser(max_message_bytes=2048, max_depth=24),
+        )
         fast_out: list = []
         exact_out: list = []
+        fast_raw_out: list = []
+        exact_raw_out: list = []
         pos = 0
         while pos < len(stream):
             size = rng.choice((1, 5, 64, 700, 5000))
             fast_out += fast.feed(stream[pos : pos + size])
             exact_out += exact.feed(stream[pos : pos + size])
+            fast_raw_out += fast_raw.feed_raw(stream[pos : pos + size])
+            exact_raw_out += exact_raw.feed_raw(stream[pos : pos + size])
             pos += size
         assert [_comparable(item) for item in fast_out] == [_comparable(item) for item in exact_out]
         assert fast.pending == exact.pending
+        # with their bytes: the same messages, and the same bytes for each on both paths
+        assert [_comparable(item) for item, _ in fast_raw_out] == [_comparable(item) for item in exact_out]
+        assert [raw for _, raw in fast_raw_out] == [raw for _, raw in exact_raw_out]
+        assert all(Parser().feed(raw) == [item] for item, raw in fast_raw_out if type(item) is tuple)
 
 
 def _comparable(item: object) -> object:

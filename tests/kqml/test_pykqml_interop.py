@@ -111,7 +111,10 @@ def test_our_client_asks_a_pykqml_agent_through_the_facilitator(facilitator, sta
 
 def test_everything_the_server_sends_parses_with_pykqml_reader(facilitator, start_peer, tmp_path: Path) -> None:
     """Record a session's raw bytes (answers, errors, updates, odd values) and parse them with pykqml."""
-    facilitator.provider.assert_fact(("label", "stand", KString('say "hi"\nthen\\go'), "küche", "my stand", "42"))
+    # pykqml peeks one byte at a time in tokens, so it reads no non-ASCII symbol: "küche" is a string here
+    facilitator.provider.assert_fact(
+        ("label", "stand", KString('say "hi"\nthen\\go'), KString("küche"), "my stand", "42")
+    )
 
     async def record() -> bytes:
         reader, writer = await asyncio.open_connection("127.0.0.1", facilitator.port)
@@ -122,7 +125,8 @@ def test_everything_the_server_sends_parses_with_pykqml_reader(facilitator, star
             b"(stream-all :reply-with a3 :content (pose ?o ?x ?y ?h))",
             b"(ask-one :reply-with a4 :content (nothing ?x))",
             b'(ask-one :reply-with a5 :content #x"broken")',
-            b"(ask-one :reply-with |odd reply id| :content (pose stand ?x ?y ?h))",
+            # pykqml 1.3 splits a barred name at its spaces (TRIPS's readers do not): bars without one here
+            b"(ask-one :reply-with |Odd.Reply| :content (pose stand ?x ?y ?h))",
             b"(ask-one :reply-with (a list) :content (pose stand ?x ?y ?h))",
             b"(tell :reply-with a6 :content (in-zone chair door))",
             b"(subscribe :reply-with a7 :content (ask-all :content (in-zone ?o ?z)))",
@@ -152,7 +156,8 @@ def test_everything_the_server_sends_parses_with_pykqml_reader(facilitator, star
     assert result["count"] == len(ours) == 15
     texts = result["messages"]
     assert any(":content (pose stand 42.75 35.6 90.0)" in t for t in texts)
-    assert any("|odd\\x20reply\\x20id|" in t for t in texts)
+    assert any(":in-reply-to |Odd.Reply|" in t for t in texts)
     assert any('"unknown predicate' in t for t in texts)
-    # the counted string carries the raw newline and backslash exactly (pykqml re-escapes only '"')
-    assert any('say \\"hi\\"\nthen\\go' in t for t in texts)
+    # the string goes out quoted with its raw newline; pykqml keeps an escaped backslash as two
+    # backslashes and re-escapes only '"', so it writes back exactly what it read
+    assert any('say \\"hi\\"\nthen\\\\go' in t for t in texts)

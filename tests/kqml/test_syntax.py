@@ -16,14 +16,14 @@ from roomsense.kqml.syntax import KString, Parser, Quote, dumps, encode_line, lo
 def test_parses_every_form_pykqml_writes() -> None:
     text = (
         b'(tell :sender Stand :content (pose stand 42.75 35.6 90) :note "say \\"hi\\"\nbye" '
-        b":n #5\"h\xc3\xa9llo :s |two words| :q '(1 2) :b `(a ,b) :neg -3 :exp 1e3 :dot .5)"
+        b":n #6\"h\xc3\xa9llo :s |two words| :q '(1 2) :b `(a ,b) :neg -3 :exp 1e3 :dot .5)"
     )
     (expr,) = loads_all(text)
     message = Performative.from_expr(expr)
     assert message.get("content") == ("pose", "stand", 42.75, 35.6, 90)
     assert message.get("note") == KString('say "hi"\nbye') and type(message.get("note")) is KString
     assert message.get("n") == "héllo"
-    assert message.get("s") == "two words" and type(message.get("s")) is str
+    assert message.get("s") == "|two words|" and type(message.get("s")) is str
     assert message.get("q") == Quote("'", (1, 2))
     assert message.get("b") == Quote("`", ("a", Quote(",", "b")))
     assert (message.get("neg"), message.get("exp"), message.get("dot")) == (-3, 1000.0, 0.5)
@@ -61,12 +61,44 @@ def test_framing_is_by_parentheses_never_by_newline() -> None:
     ]
 
 
-def test_serializer_is_conservative_ascii_one_line() -> None:
+def test_serializer_writes_strings_quoted_and_symbols_as_tokens() -> None:
     value = ("tell", ":content", ("label", "küche", KString("Grüße"), KString('a "b"'), "42", "", 1.5, -2, None, True))
     text = dumps(value)
-    assert text == '(tell :content (label |k\\xfcche| #5"Grüße "a \\"b\\"" |42| || 1.5 -2 nil true))'
-    assert text.replace("Grüße", "").isascii()
+    assert text == '(tell :content (label küche "Grüße" "a \\"b\\"" |42| || 1.5 -2 nil true))'
     assert encode_line(value).endswith(b")\n") and encode_line(value).count(b"\n") == 1
+    # a string is never counted: a newline, a backslash and UTF-8 go out as they are, in quotes
+    assert dumps(KString("<ekb>💩</ekb>\nC:\\tmp")) == '"<ekb>💩</ekb>\nC:\\\\tmp"'
+    # a symbol that is not a token goes in bars and reads back with them, as every KQML reader reads it
+    assert dumps("two words") == "|two words|" and loads("|two words|") == "|two words|"
+    assert dumps(";x") == "|;x|" and dumps("a\u2003b") == "|a\u2003b|"
+
+
+def test_symbols_keep_their_bars_as_written() -> None:
+    text = "(tell :content (w ONT::|TOKEN| Penn::|:| ONT::|New York| |foo| |a b|c))"
+    assert loads(text)[2] == ("w", "ONT::|TOKEN|", "Penn::|:|", "ONT::|New York|", "|foo|", "|a b|c")
+    assert dumps(loads(text)) == text
+
+
+def test_a_symbol_with_an_unpaired_bar_is_refused_naming_it() -> None:
+    with pytest.raises(SerializeError, match=r"symbol 'a\|b' has an unpaired '\|'"):
+        dumps(("tell", ":content", "a|b"))
+
+
+def test_comments_are_skipped_where_an_element_may_start() -> None:
+    text = b"; a file of messages\n(tell ; who\n :content (a;b c) ; (not this\n)\n; done\n"
+    assert loads_all(text) == [("tell", ":content", ("a;b", "c"))]
+    parser = Parser()
+    assert parser.feed(b"(tell :content x ; a comment still open") == []
+    assert parser.feed(b" (\n)") == [("tell", ":content", "x")]
+
+
+def test_counted_strings_count_bytes() -> None:
+    assert loads('(tell :content #7"<ekb>é)') == ("tell", ":content", KString("<ekb>é"))
+    assert loads('(tell :content #8"\U0001f4a9abcd)') == ("tell", ":content", KString("\U0001f4a9abcd"))
+    # the written form is quoted, whatever the input was
+    assert dumps(loads('(tell :content #3"a\nb)')) == '(tell :content "a\nb")'
+    with pytest.raises(KqmlSyntaxError, match="not valid UTF-8"):
+        loads(b'(tell :content #1"\xc3\xa9)')
 
 
 @pytest.mark.parametrize("bad", [math.nan, math.inf, object(), KString("\ud800")])
@@ -126,7 +158,7 @@ def test_errors_name_what_and_where_and_the_stream_resynchronizes(bad: bytes, re
 def test_fast_and_exact_paths_agree_whatever_the_chunking(chunk: int) -> None:
     forms = [
         b"(tell :content (pose stand 42.75 35.6 90))",
-        b'(tell :content (note #5"h\xc3\xa9llo "plain" |odd sym|))',
+        b'(tell :content (note #6"h\xc3\xa9llo "plain" |odd sym| ONT::|New York|)) ; a comment (',
         b"(tell :content (quoted '(a b) `(c ,d)))",
         b'(tell :content "a \\"quoted\\" \\\\ string")',
         b"(ask-one :reply-with q1 :content (in-zone ?o ?z))",
@@ -138,7 +170,7 @@ def test_fast_and_exact_paths_agree_whatever_the_chunking(chunk: int) -> None:
     for pos in range(0, len(data), chunk):
         pieces += parser.feed(data[pos : pos + chunk])
     assert len(whole) == 2000 and pieces == whole
-    assert whole[1][2] == ("note", KString("héllo"), KString("plain"), "odd sym")
+    assert whole[1][2] == ("note", KString("héllo"), KString("plain"), "|odd sym|", "ONT::|New York|")
     assert whole[3][2] == KString('a "quoted" \\ string')
 
 
@@ -153,8 +185,12 @@ def test_reset_drops_an_open_message() -> None:
 
 # ---------------------------------------------------------------- properties
 
-symbols = st.text(st.characters(codec="utf-8", exclude_categories=("Cs",)), max_size=12)
-strings = symbols.map(KString)
+any_text = st.text(st.characters(codec="utf-8", exclude_categories=("Cs",)), max_size=12)
+# symbols as the reader gives them: plain tokens, barred names, tokens with barred parts
+symbols = any_text.filter(lambda t: "|" not in t).map(lambda t: loads(dumps(t))) | any_text.filter(
+    lambda t: "|" not in t
+).map(lambda t: f"ONT::|{t}|")
+strings = any_text.map(KString)
 numbers = st.integers(min_value=-(10**30), max_value=10**30) | st.floats(allow_nan=False, allow_infinity=False)
 atoms = symbols | strings | numbers
 values = st.recursive(
@@ -203,12 +239,27 @@ def test_any_chunking_gives_the_same_messages(batch: list[tuple], cuts: list[int
 
 @settings(max_examples=200, deadline=None)
 @given(messages)
-def test_tokens_are_ascii_and_non_ascii_lives_only_in_counted_strings(message: tuple) -> None:
+def test_no_string_is_counted_and_symbols_are_written_as_read(message: tuple) -> None:
     text = dumps(message)
     for value in _atoms(message):
         if type(value) is str:
-            assert dumps(value).isascii()
-    assert "\n" not in text or "#" in text
+            assert dumps(value) == value
+        elif type(value) is KString:
+            written = dumps(value)
+            assert written[0] == written[-1] == '"' and loads(written) == value
+    assert loads(text) is not None
+
+
+@settings(max_examples=300, deadline=None)
+@given(any_text)
+def test_any_symbol_is_written_so_that_it_reads_back_as_written(name: str) -> None:
+    try:
+        text = dumps(name)
+    except SerializeError:
+        assert "|" in name
+        return
+    assert loads(text) == text
+    assert text == name or text == f"|{name}|"
 
 
 def _atoms(value: object):
