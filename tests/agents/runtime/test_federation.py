@@ -28,7 +28,7 @@ from roomsense.protocol.building import Building
 from ...support.network import free_port, loopback_config
 from ...support.processes import start_logged, terminate_all
 from ...support.rooms import CARPET, cart, write_deployment
-from ...support.waiting import wait_for
+from ...support.waiting import eventually, wait_for
 
 pytestmark = pytest.mark.slow
 
@@ -300,5 +300,15 @@ def test_room_routers_started_before_the_building_router_link_when_it_comes_and_
 
         wait_for(lambda: arrives("linked"), timeout=45, what="east → building → west once the building router is up")
         hub.close()
+        probes = iter(range(1_000_000))
+
+        def cut() -> bool:  # a probe that does not come through within half a second: the rooms saw it go
+            text = f"gone {next(probes)}"
+            east.put("lab/east/probe", text)
+            return not eventually(lambda: text in got, timeout=0.5)
+
+        # A restart takes a moment: the room routers notice the building router is gone before it is back (a
+        # reopening within the same millisecond races their own reconnection, which is not what a restart is).
+        wait_for(cut, timeout=45, what="east → west cut while the building router is down")
         hub = open_router(building.site_view())
         wait_for(lambda: arrives("linked again"), timeout=45, what="east → west after the building router restarted")
