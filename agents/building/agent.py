@@ -17,14 +17,15 @@ from __future__ import annotations
 import logging
 import threading
 import time
-from collections.abc import Callable
 from typing import Any
 
 import msgspec
 import zenoh
 
-from roomsense.agents.runtime import Agent, Bus, GarbageCounter, Item, Request, SampleWorker, put_message
+from roomsense.agents.runtime import Agent, Bus, GarbageCounter, Item, Request, SampleWorker
 from roomsense.agents.runtime.kqml import serve_kqml
+from roomsense.agents.runtime.stamps import EventStamps
+from roomsense.agents.runtime.watchers import Unwatch, Watcher, Watchers
 from roomsense.kqml.server import KqmlServerThread
 from roomsense.protocol.building import Building
 from roomsense.protocol.deployment import Deployment
@@ -39,7 +40,6 @@ from .state import BuildingState
 
 log = logging.getLogger(__name__)
 
-Watcher = Callable[[frozenset[str]], None]
 
 REBUILT = frozenset({"pose", "room", "alive"})
 
@@ -105,9 +105,8 @@ class BuildingContextAgent(Agent):
         self.published = 0
         self.provider: BuildingProvider | None = None
         self.kqml_server: KqmlServerThread | None = None
-        self._watchers: list[Watcher] = []
-        self._watch_lock = threading.Lock()
-        self._stamps: dict[str, zenoh.Timestamp] = {}
+        self._watchers = Watchers()
+        self._stamps = EventStamps(lambda: self.session)
         self._ready = threading.Event()
         self._ready.set()
         self._publisher: zenoh.Publisher | None = None
@@ -175,10 +174,7 @@ class BuildingContextAgent(Agent):
     # ---------------------------------------------------------------- time
 
     def _clock(self) -> tuple[float, str]:
-        timestamp = self.session.new_timestamp()
-        hlc = str(timestamp)
-        self._stamps[hlc] = timestamp
-        return timestamp.get_time_as_ntp64().as_secs_f64(), hlc
+        return self._stamps.clock()
 
     # ---------------------------------------------------------------- rebuild
 
@@ -226,38 +222,19 @@ class BuildingContextAgent(Agent):
         return changed
 
     def _publish(self, events: list[Any]) -> None:
-        publisher = self._publisher
-        assert publisher is not None
+        assert self._publisher is not None
+        self.published += self._stamps.put(self._publisher, events)
         for event in events:
-            timestamp = self._stamps.pop(event.hlc, None) or self.session.new_timestamp()
-            put_message(publisher, "", event, timestamp=timestamp)
-            self.published += 1
             log.info("%s moved from %s to %s", event.object, event.from_room, event.room)
-        if len(self._stamps) > 10_000:
-            self._stamps.clear()
 
     # ---------------------------------------------------------------- watchers
 
-    def watch(self, callback: Watcher) -> Callable[[], None]:
+    def watch(self, callback: Watcher) -> Unwatch:
         """Call ``callback(changed names)`` (``pose``, ``room``, ``alive``) after each batch that changed something."""
-        with self._watch_lock:
-            self._watchers.append(callback)
-
-        def unwatch() -> None:
-            with self._watch_lock:
-                if callback in self._watchers:
-                    self._watchers.remove(callback)
-
-        return unwatch
+        return self._watchers.add(callback)
 
     def _notify(self, changed: frozenset[str]) -> None:
-        with self._watch_lock:
-            callbacks = list(self._watchers)
-        for callback in callbacks:
-            try:
-                callback(changed)
-            except Exception:
-                log.exception("building watcher failed")
+        self._watchers.notify(changed)
 
     # ---------------------------------------------------------------- queries
 

@@ -8,7 +8,6 @@ module                 what
 :mod:`.rebuild`        the state gathered from the live agents at start
 :mod:`.queries`        answers to ``<prefix>/context/**``
 :mod:`.kqml_provider`  KQML questions and tells on the live state (tells from objects' reporters only)
-:mod:`.watchers`       callbacks told which predicates changed
 :mod:`.state`          the pure, I/O-free state, one part per rule (see its package)
 :mod:`.errors`         ``ContextError`` and ``QueryError``
 =====================  =====================================================================

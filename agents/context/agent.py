@@ -31,8 +31,10 @@ from typing import Any
 
 import zenoh
 
-from roomsense.agents.runtime import Agent, Bus, GarbageCounter, Item, Replies, Request, SampleWorker, put_message
+from roomsense.agents.runtime import Agent, Bus, GarbageCounter, Item, Replies, Request, SampleWorker
 from roomsense.agents.runtime.kqml import serve_kqml
+from roomsense.agents.runtime.stamps import EventStamps
+from roomsense.agents.runtime.watchers import Unwatch, Watcher, Watchers
 from roomsense.kqml.server import KqmlServerThread
 from roomsense.protocol.deployment import Deployment
 from roomsense.protocol.validation import Admission
@@ -43,7 +45,6 @@ from .kqml_provider import ZenohContextProvider
 from .queries import answer, concrete_keys
 from .rebuild import TOKEN_KINDS, gather, restore
 from .state import ContextState
-from .watchers import Unwatch, Watcher, Watchers
 
 log = logging.getLogger(__name__)
 
@@ -88,7 +89,7 @@ class ContextAgent(Agent):
         """What every sample goes through before it counts (``None``: nothing, see ``validate``)."""
         self._intake = Intake(self.state, self.keys, self.garbage, self.admission)
         self._watchers = Watchers()
-        self._stamps: dict[str, zenoh.Timestamp] = {}
+        self._stamps = EventStamps(lambda: self.session)
         self._ready = threading.Event()
         self._ready.set()
         self._session: zenoh.Session | None = None
@@ -173,11 +174,7 @@ class ContextAgent(Agent):
     # ---------------------------------------------------------------- time
 
     def _clock(self) -> tuple[float, str]:
-        assert self._session is not None
-        timestamp = self._session.new_timestamp()
-        hlc = str(timestamp)
-        self._stamps[hlc] = timestamp
-        return timestamp.get_time_as_ntp64().as_secs_f64(), hlc
+        return self._stamps.clock()
 
     # ---------------------------------------------------------------- rebuild
 
@@ -233,14 +230,8 @@ class ContextAgent(Agent):
         return changed
 
     def _publish(self, events: list[Any]) -> None:
-        publisher = self._publisher
-        assert publisher is not None
-        for event in events:
-            timestamp = self._stamps.pop(event.hlc, None) or self.session.new_timestamp()
-            put_message(publisher, "", event, timestamp=timestamp)
-            self.published += 1
-        if len(self._stamps) > 10_000:
-            self._stamps.clear()
+        assert self._publisher is not None
+        self.published += self._stamps.put(self._publisher, events)
 
     # ---------------------------------------------------------------- watchers
 

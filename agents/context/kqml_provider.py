@@ -48,14 +48,13 @@ import msgspec
 import numpy as np
 import zenoh
 
+from roomsense.agents.runtime.watchers import Watchers
 from roomsense.kqml.errors import FactRejected, ProviderError, UnknownPredicate
 from roomsense.kqml.provider import Teller, Unwatch, WatchCallback
 from roomsense.protocol.errors import KeyExprError
 from roomsense.protocol.keys import check_chunk
 from roomsense.protocol.messages import ObjectLifted, Pose
 from roomsense.protocol.validation import SampleRefused, reasons, stamp_of
-
-from .watchers import Watchers
 
 if TYPE_CHECKING:
     from .agent import ContextAgent

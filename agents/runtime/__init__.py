@@ -17,6 +17,8 @@ module                 what
 :mod:`.devices`        the device grammar and registry, the reader driver base, serial transports
 :mod:`.launcher`       supervised child processes for ``roomsense up``
 :mod:`.lifetime`       signals and stop events
+:mod:`.watchers`       callbacks told what changed, called outside the caller's lock
+:mod:`.stamps`         HLC stamps of derived events, kept until the event is put
 :mod:`.identity`       who this process is in the secure profile, and its credentials
 :mod:`.credentials`    making a secure deployment's CA, certificates and passwords
 :mod:`.errors`         the package's exception hierarchy

@@ -38,4 +38,4 @@ class Watchers:
             try:
                 callback(changed)
             except Exception:
-                log.exception("context watcher failed")
+                log.exception("a watcher failed")
