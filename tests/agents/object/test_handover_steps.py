@@ -90,7 +90,7 @@ def test_a_pose_in_another_room_moves_the_agent_there_saying_so_in_both(
         assert (leaving.to_room, entering.from_room, pose.room) == ("hall", "smart-room", "hall")
         assert [m.seq for m in first + moved] == [5_001, 5_002, 5_003, 5_004, 5_005]  # the numbers run on
         assert agent.room == "hall" and agent.keys.prefix == "lab/hall" and agent.handovers == 1
-        assert held(client, "lab/hall/agents/object/walker")
+        wait_for(lambda: held(client, "lab/hall/agents/object/walker"), what="the token in hall")  # it travels
         assert not held(client, "lab/smart-room/agents/object/walker")
         replies = [r.ok for r in client.get("lab/*/objects/walker/state?kind=all", timeout=5.0) if r.ok is not None]
         assert [str(r.key_expr) for r in replies] == ["lab/hall/objects/walker/state"]

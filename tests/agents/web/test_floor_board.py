@@ -49,7 +49,9 @@ def test_the_board_shows_the_children_on_their_tiles_now_and_then(
     moment = time.time() - 1.0
     past: list[dict[str, Any]] = []
 
-    def stored() -> bool:
+    def stored() -> bool:  # a moment a second back in which the store already holds someone on the floor
+        nonlocal moment
+        moment = time.time() - 1.0
         past[:] = playground.api(f"/api/at?t={moment}")["tiles"].get("playground", [])
         return bool(past)
 
